@@ -1,0 +1,1 @@
+"""The shell: loops that join plant and controller, scenarios, CLI, Zenoh nodes, dashboard."""

@@ -1,0 +1,138 @@
+"""Closed-form paths: the paper's circle, a straight line, an ellipse."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, Path
+
+
+@dataclass(frozen=True)
+class Circle(Path):
+    """The paper's circle h(p) = |p - c|^2 - R^2 (units m^2, section IX)."""
+
+    radius: float = 2.0
+    center: tuple[float, float] = (0.0, 0.0)
+    kind = KIND_CIRCLE
+    h_units = "m^2"
+
+    def __post_init__(self):
+        if not (math.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"path.radius must be a finite number > 0, got {self.radius!r}")
+
+    def data(self):
+        return np.array([self.center[0], self.center[1], self.radius], dtype=np.float64)
+
+    def eval(self, p):
+        d = np.asarray(p, float) - np.asarray(self.center)
+        return float(d @ d - self.radius**2), 2.0 * d, 2.0 * np.eye(2)
+
+    def distance(self, P):
+        d = np.asarray(P, float) - np.asarray(self.center)
+        return np.abs(np.hypot(d[:, 0], d[:, 1]) - self.radius)
+
+    def sample(self, n=400):
+        # direction of travel of (61): clockwise, mu_par = [[0,1],[-1,0]] grad h
+        s = -np.linspace(0.0, 2 * np.pi, n)
+        return np.c_[self.center[0] + self.radius * np.cos(s), self.center[1] + self.radius * np.sin(s)]
+
+    def to_dict(self):
+        return {"kind": "circle", "radius": self.radius, "center": list(self.center)}
+
+
+@dataclass(frozen=True)
+class Line(Path):
+    """A straight line through ``point`` with travel direction ``heading``: h = n.(p - p0) in m.
+
+    The paper's line h(p) = [0 1] p is ``Line(point=(0, 0), heading=0)``.
+    """
+
+    point: tuple[float, float] = (0.0, 0.0)
+    heading: float = 0.0
+    kind = KIND_LINE
+    h_units = "m"
+
+    def __post_init__(self):
+        if not math.isfinite(self.heading):
+            raise ValueError(f"path.heading must be finite, got {self.heading!r}")
+
+    @property
+    def normal(self):
+        # mu_par = [[0,1],[-1,0]] n must point along the heading
+        return np.array([-math.sin(self.heading), math.cos(self.heading)])
+
+    def data(self):
+        n = self.normal
+        return np.array([self.point[0], self.point[1], n[0], n[1]], dtype=np.float64)
+
+    def eval(self, p):
+        n = self.normal
+        return float(n @ (np.asarray(p, float) - np.asarray(self.point))), n.copy(), np.zeros((2, 2))
+
+    def distance(self, P):
+        return np.abs((np.asarray(P, float) - np.asarray(self.point)) @ self.normal)
+
+    def sample(self, n=400, half_length=20.0):
+        d = np.array([math.cos(self.heading), math.sin(self.heading)])
+        s = np.linspace(-half_length, half_length, n)
+        return np.asarray(self.point) + s[:, None] * d
+
+    def to_dict(self):
+        return {"kind": "line", "point": list(self.point), "heading": self.heading}
+
+
+@dataclass(frozen=True)
+class Ellipse(Path):
+    """An ellipse h(p) = (x'/a)^2 + (y'/b)^2 - 1 in its own rotated frame (dimensionless h)."""
+
+    a: float = 3.0
+    b: float = 2.0
+    center: tuple[float, float] = (0.0, 0.0)
+    angle: float = 0.0
+    kind = KIND_ELLIPSE
+    h_units = "1"
+
+    def __post_init__(self):
+        for name in ("a", "b"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"path.{name} must be a finite number > 0, got {v!r}")
+
+    def data(self):
+        return np.array([self.center[0], self.center[1], self.a, self.b,
+                         math.cos(self.angle), math.sin(self.angle)], dtype=np.float64)
+
+    def eval(self, p):
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        R = np.array([[c, s], [-s, c]])  # world -> ellipse frame
+        q = R @ (np.asarray(p, float) - np.asarray(self.center))
+        Dg = np.diag([2 / self.a**2, 2 / self.b**2])
+        h = (q[0] / self.a) ** 2 + (q[1] / self.b) ** 2 - 1.0
+        return float(h), R.T @ (Dg @ q), R.T @ Dg @ R
+
+    def _points(self, t):
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        x, y = self.a * np.cos(t), self.b * np.sin(t)
+        return np.c_[self.center[0] + c * x - s * y, self.center[1] + s * x + c * y]
+
+    def distance(self, P):
+        P = np.asarray(P, float)
+        out = np.empty(len(P))
+        t_grid = np.linspace(0, 2 * np.pi, 256, endpoint=False)
+        G = self._points(t_grid)
+        for k, q in enumerate(P):
+            i = int(np.argmin(np.sum((G - q) ** 2, axis=1)))
+            f = lambda t: float(np.sum((self._points(np.array([t]))[0] - q) ** 2))  # noqa: E731
+            r = minimize_scalar(f, bounds=(t_grid[i] - 0.05, t_grid[i] + 0.05), method="bounded",
+                                options={"xatol": 1e-10})
+            out[k] = math.sqrt(r.fun)
+        return out
+
+    def sample(self, n=400):
+        return self._points(-np.linspace(0, 2 * np.pi, n))
+
+    def to_dict(self):
+        return {"kind": "ellipse", "a": self.a, "b": self.b, "center": list(self.center), "angle": self.angle}

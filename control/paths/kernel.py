@@ -1,0 +1,71 @@
+"""Compiled evaluation of h, its gradient and Hessian for every path kind."""
+from __future__ import annotations
+
+from numba import njit
+
+from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, KIND_SPLINE
+
+# Size of the per-loop scratch array a path kernel may keep between calls (warm starts).
+HINT_SIZE = 8
+
+
+@njit(cache=True)
+def path_eval(kind, data, hint, px, py, out):
+    """Write h, dh/dx, dh/dy, h_xx, h_xy, h_yy at p = (px, py) into out[0:6].
+
+    ``hint`` (length HINT_SIZE) is scratch the loop keeps between calls; paths that
+    need a closest-point search use it for a warm start. Returns 0, or 1 when p lies
+    beyond the end of an open path.
+    """
+    if kind == KIND_CIRCLE:
+        dx = px - data[0]
+        dy = py - data[1]
+        out[0] = dx * dx + dy * dy - data[2] * data[2]
+        out[1] = 2.0 * dx
+        out[2] = 2.0 * dy
+        out[3] = 2.0
+        out[4] = 0.0
+        out[5] = 2.0
+        return 0
+    if kind == KIND_LINE:
+        out[0] = data[2] * (px - data[0]) + data[3] * (py - data[1])
+        out[1] = data[2]
+        out[2] = data[3]
+        out[3] = 0.0
+        out[4] = 0.0
+        out[5] = 0.0
+        return 0
+    if kind == KIND_ELLIPSE:
+        c = data[4]
+        s = data[5]
+        dx = px - data[0]
+        dy = py - data[1]
+        qx = c * dx + s * dy
+        qy = -s * dx + c * dy
+        ia = 1.0 / (data[2] * data[2])
+        ib = 1.0 / (data[3] * data[3])
+        out[0] = qx * qx * ia + qy * qy * ib - 1.0
+        gx = 2.0 * qx * ia
+        gy = 2.0 * qy * ib
+        out[1] = c * gx - s * gy
+        out[2] = s * gx + c * gy
+        out[3] = 2.0 * (c * c * ia + s * s * ib)
+        out[4] = 2.0 * c * s * (ia - ib)
+        out[5] = 2.0 * (s * s * ia + c * c * ib)
+        return 0
+    if kind == KIND_SPLINE:
+        return _spline_eval(data, hint, px, py, out)
+    out[0] = 0.0
+    return -1
+
+
+@njit(cache=True)
+def _spline_eval(data, hint, px, py, out):
+    """Placeholder until the drawn-path kernel lands: a spline path is refused at build time."""
+    out[0] = 0.0
+    out[1] = 1.0
+    out[2] = 0.0
+    out[3] = 0.0
+    out[4] = 0.0
+    out[5] = 0.0
+    return -1

@@ -1,0 +1,61 @@
+"""The PD baseline of Liljebaeck et al. (64)-(67), for comparison (section IX)."""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from snakevhc.control.layout import (
+    PD_ALPHA, PD_DELTA, PD_DELTA_LA, PD_KD, PD_KP, PD_KTH, PD_N, PD_OMEGA, PD_UMAX, T_END, T_H,
+    T_SAT, T_THERR, T_THREF, T_VT, T_VN,
+)
+from snakevhc.control.paths.kernel import path_eval
+from snakevhc.control.stage3_guidance import wrap_angle
+
+
+@njit(cache=True)
+def pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv):
+    """u_i = k_p (phi_ref,i - phi_i) - k_d phi_i_dot (64), phi_ref of (65), phi0 of (66)-(67).
+
+    The line-of-sight reference (67) is taken along the path: theta_bar_ref =
+    (path tangent) - atan(h / (|grad h| Delta)); on the paper's line h = p_y this is
+    -atan(p_y / Delta).
+    """
+    N = int(pp[PD_N])
+    end = path_eval(kind, pdata, hint, p[0], p[1], hv)
+    gx = hv[1]
+    gy = hv[2]
+    gn = math.sqrt(gx * gx + gy * gy)
+    tangent = math.atan2(-gx, gy)
+    dist = hv[0] / gn
+    thbar = 0.0
+    for i in range(N):
+        thbar += th[i]
+    thbar /= N
+    thbar_ref = tangent - math.atan(dist / pp[PD_DELTA_LA])
+    err = wrap_angle(thbar - thbar_ref)
+    phi0 = pp[PD_KTH] * err
+    umax = pp[PD_UMAX]
+    sat = False
+    for i in range(N - 1):
+        ref = pp[PD_ALPHA] * math.sin(pp[PD_OMEGA] * t + i * pp[PD_DELTA]) + phi0
+        v = pp[PD_KP] * (ref - (th[i] - th[i + 1])) - pp[PD_KD] * (thd[i] - thd[i + 1])
+        if v > umax:
+            v = umax
+            sat = True
+        elif v < -umax:
+            v = -umax
+            sat = True
+        u[i] = v
+    cN = math.cos(th[N - 1])
+    sN = math.sin(th[N - 1])
+    for k in range(tele.shape[0]):
+        tele[k] = 0.0
+    tele[T_H] = hv[0]
+    tele[T_THREF] = thbar_ref
+    tele[T_THERR] = err
+    tele[T_VT] = cN * pd[0] + sN * pd[1]
+    tele[T_VN] = -sN * pd[0] + cN * pd[1]
+    tele[T_SAT] = 1.0 if sat else 0.0
+    tele[T_END] = 1.0 if end == 1 else 0.0
+    return phi0

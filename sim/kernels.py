@@ -1,0 +1,247 @@
+"""Compiled O(N) plant kernels: Newton-Euler recursion over the chain.
+
+The dense form (3a) needs M_theta^-1. Here the 2(N-1) joint constraint forces h_j are
+the unknowns instead: link j and link j+1 share joint j, so the equations that keep
+the links joined form a block-tridiagonal system of 2x2 blocks, solved by block
+Thomas elimination in O(N). The resulting accelerations equal those of (3a)-(3b)
+(tests compare them with ``sim.model``).
+
+Packed robot parameters (``RobotParams.pack``):
+[N, m, l, J, friction_kind, c_t, c_n, mu_t, mu_n, g, v_eps, u_max].
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+RP_N, RP_M, RP_L, RP_J, RP_FK, RP_CT, RP_CN, RP_MUT, RP_MUN, RP_G, RP_VEPS, RP_UMAX = range(12)
+
+
+@njit(cache=True, inline="always")
+def relative_link_velocities(l, c, s, w, vx, vy):
+    """Link-centre velocities for angular rates w and zero CM velocity (l SC_theta w)."""
+    N = c.shape[0]
+    vx[0] = 0.0
+    vy[0] = 0.0
+    for i in range(N - 1):
+        vx[i + 1] = vx[i] - l * (s[i] * w[i] + s[i + 1] * w[i + 1])
+        vy[i + 1] = vy[i] + l * (c[i] * w[i] + c[i + 1] * w[i + 1])
+    mx = 0.0
+    my = 0.0
+    for i in range(N):
+        mx += vx[i]
+        my += vy[i]
+    mx /= N
+    my /= N
+    for i in range(N):
+        vx[i] -= mx
+        vy[i] -= my
+
+
+@njit(cache=True, inline="always")
+def viscous_force(ct, cn, c, s, vx, vy):
+    """Anisotropic viscous friction on one link, eq. (6)."""
+    vt = c * vx + s * vy
+    vn = -s * vx + c * vy
+    ft = -ct * vt
+    fn = -cn * vn
+    return c * ft - s * fn, s * ft + c * fn
+
+
+@njit(cache=True, inline="always")
+def coulomb_force(w_mu_t, w_mu_n, v_eps, c, s, vx, vy):
+    """Anisotropic Coulomb friction on one link, sgn regularised as v / sqrt(v^2 + v_eps^2)."""
+    vt = c * vx + s * vy
+    vn = -s * vx + c * vy
+    ft = -w_mu_t * vt / math.sqrt(vt * vt + v_eps * v_eps)
+    fn = -w_mu_n * vn / math.sqrt(vn * vn + v_eps * v_eps)
+    return c * ft - s * fn, s * ft + c * fn
+
+
+@njit(cache=True)
+def link_friction(rp, c, s, theta_dot, pdx, pdy, fx, fy, vx, vy):
+    """Friction forces f_R on every link (5); link velocities are left in vx, vy."""
+    N = c.shape[0]
+    relative_link_velocities(rp[RP_L], c, s, theta_dot, vx, vy)
+    if rp[RP_FK] == 0.0:
+        for i in range(N):
+            vx[i] += pdx
+            vy[i] += pdy
+            fx[i], fy[i] = viscous_force(rp[RP_CT], rp[RP_CN], c[i], s[i], vx[i], vy[i])
+    else:
+        w = rp[RP_M] * rp[RP_G]
+        for i in range(N):
+            vx[i] += pdx
+            vy[i] += pdy
+            fx[i], fy[i] = coulomb_force(w * rp[RP_MUT], w * rp[RP_MUN], rp[RP_VEPS], c[i], s[i], vx[i], vy[i])
+
+
+@njit(cache=True)
+def accelerations(rp, x, u, dx, ws):
+    """Write dx/dt of x = [theta, p, theta_dot, p_dot] under joint torques u into dx.
+
+    ``ws`` is a float64 workspace of at least 20 N entries.
+    """
+    N = int(rp[RP_N])
+    m = rp[RP_M]
+    l = rp[RP_L]
+    J = rp[RP_J]
+    c = ws[0:N]
+    s = ws[N:2 * N]
+    fx = ws[2 * N:3 * N]
+    fy = ws[3 * N:4 * N]
+    vx = ws[4 * N:5 * N]
+    vy = ws[5 * N:6 * N]
+    tau = ws[6 * N:7 * N]
+    # per joint: modified-diagonal inverse (3), C' (4), d' (2)  -> 9 per joint
+    Cp = ws[7 * N:11 * N]
+    dp = ws[11 * N:13 * N]
+    hx = ws[13 * N:14 * N]
+    hy = ws[14 * N:15 * N]
+    theta = x[0:N]
+    thd = x[N + 2:2 * N + 2]
+    for i in range(N):
+        c[i] = math.cos(theta[i])
+        s[i] = math.sin(theta[i])
+    link_friction(rp, c, s, thd, x[2 * N + 2], x[2 * N + 3], fx, fy, vx, vy)
+    # D^T u
+    for i in range(N):
+        ui = u[i] if i < N - 1 else 0.0
+        um = u[i - 1] if i > 0 else 0.0
+        tau[i] = ui - um
+    im = 1.0 / m
+    k = l * l / J
+    n = N - 1
+    # forward elimination; blocks are symmetric 2x2: (a, b; b, d)
+    pa = 0.0
+    pb = 0.0
+    pd = 0.0  # previous C' entries (general 2x2: c00 c01 c10 c11)
+    c00 = 0.0
+    c01 = 0.0
+    c10 = 0.0
+    c11 = 0.0
+    for j in range(n):
+        rjx = -s[j]
+        rjy = c[j]
+        r1x = -s[j + 1]
+        r1y = c[j + 1]
+        Ba = 2.0 * im + k * (rjx * rjx + r1x * r1x)
+        Bb = k * (rjx * rjy + r1x * r1y)
+        Bd = 2.0 * im + k * (rjy * rjy + r1y * r1y)
+        rx = l * (c[j] * thd[j] * thd[j] + c[j + 1] * thd[j + 1] * thd[j + 1]) - (fx[j] - fx[j + 1]) * im \
+            - (l / J) * (rjx * tau[j] + r1x * tau[j + 1])
+        ry = l * (s[j] * thd[j] * thd[j] + s[j + 1] * thd[j + 1] * thd[j + 1]) - (fy[j] - fy[j + 1]) * im \
+            - (l / J) * (rjy * tau[j] + r1y * tau[j + 1])
+        if j > 0:
+            # L_j = -(1/m) I + k r_j r_j^T (symmetric)
+            La = -im + k * rjx * rjx
+            Lb = k * rjx * rjy
+            Ld = -im + k * rjy * rjy
+            # B <- B - L C'_{j-1}
+            Ba -= La * c00 + Lb * c10
+            Bb01 = Bb - (La * c01 + Lb * c11)
+            Bb10 = Bb - (Lb * c00 + Ld * c10)
+            Bd -= Lb * c01 + Ld * c11
+            rx -= La * pa + Lb * pb
+            ry -= Lb * pa + Ld * pb
+        else:
+            Bb01 = Bb
+            Bb10 = Bb
+        det = Ba * Bd - Bb01 * Bb10
+        i00 = Bd / det
+        i01 = -Bb01 / det
+        i10 = -Bb10 / det
+        i11 = Ba / det
+        if j < n - 1:
+            # U_j = L_{j+1} = -(1/m) I + k r_{j+1} r_{j+1}^T
+            Ua = -im + k * r1x * r1x
+            Ub = k * r1x * r1y
+            Ud = -im + k * r1y * r1y
+            c00 = i00 * Ua + i01 * Ub
+            c01 = i00 * Ub + i01 * Ud
+            c10 = i10 * Ua + i11 * Ub
+            c11 = i10 * Ub + i11 * Ud
+        else:
+            c00 = 0.0
+            c01 = 0.0
+            c10 = 0.0
+            c11 = 0.0
+        Cp[4 * j] = c00
+        Cp[4 * j + 1] = c01
+        Cp[4 * j + 2] = c10
+        Cp[4 * j + 3] = c11
+        pa = i00 * rx + i01 * ry
+        pb = i10 * rx + i11 * ry
+        dp[2 * j] = pa
+        dp[2 * j + 1] = pb
+    # back substitution
+    hx[n - 1] = dp[2 * (n - 1)]
+    hy[n - 1] = dp[2 * (n - 1) + 1]
+    for j in range(n - 2, -1, -1):
+        hx[j] = dp[2 * j] - (Cp[4 * j] * hx[j + 1] + Cp[4 * j + 1] * hy[j + 1])
+        hy[j] = dp[2 * j + 1] - (Cp[4 * j + 2] * hx[j + 1] + Cp[4 * j + 3] * hy[j + 1])
+    hx[N - 1] = 0.0
+    hy[N - 1] = 0.0
+    # accelerations
+    sfx = 0.0
+    sfy = 0.0
+    for i in range(N):
+        hxm = hx[i - 1] if i > 0 else 0.0
+        hym = hy[i - 1] if i > 0 else 0.0
+        dx[i] = thd[i]
+        dx[N + 2 + i] = (tau[i] + l * (c[i] * (hy[i] + hym) - s[i] * (hx[i] + hxm))) / J
+        sfx += fx[i]
+        sfy += fy[i]
+    dx[N] = x[2 * N + 2]
+    dx[N + 1] = x[2 * N + 3]
+    dx[2 * N + 2] = sfx / (N * m)
+    dx[2 * N + 3] = sfy / (N * m)
+
+
+@njit(cache=True)
+def rk4_period(rp, x, u, T, n_sub, ws):
+    """Advance x in place over one control period T with u held, n_sub RK4 steps."""
+    n = x.shape[0]
+    N = int(rp[RP_N])
+    k1 = ws[20 * N:20 * N + n]
+    k2 = ws[20 * N + n:20 * N + 2 * n]
+    k3 = ws[20 * N + 2 * n:20 * N + 3 * n]
+    k4 = ws[20 * N + 3 * n:20 * N + 4 * n]
+    xt = ws[20 * N + 4 * n:20 * N + 5 * n]
+    h = T / n_sub
+    for _ in range(n_sub):
+        accelerations(rp, x, u, k1, ws)
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        accelerations(rp, xt, u, k2, ws)
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        accelerations(rp, xt, u, k3, ws)
+        for i in range(n):
+            xt[i] = x[i] + h * k3[i]
+        accelerations(rp, xt, u, k4, ws)
+        for i in range(n):
+            x[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+def workspace(N: int) -> np.ndarray:
+    """A workspace large enough for ``accelerations`` and ``rk4_period``."""
+    return np.zeros(20 * N + 5 * (2 * N + 4) + 16)
+
+
+@njit(cache=True)
+def saturate(u, u_max, out):
+    """Clip every joint torque to [-u_max, u_max]; returns True if any was clipped."""
+    hit = False
+    for i in range(u.shape[0]):
+        v = u[i]
+        if v > u_max:
+            v = u_max
+            hit = True
+        elif v < -u_max:
+            v = -u_max
+            hit = True
+        out[i] = v
+    return hit
