@@ -1,0 +1,263 @@
+"""The loops that join plant and controller, in one process or as two halves.
+
+``Simulation`` runs the compiled loop in chunks (headless runs, the dashboard's local
+loop). ``Plant`` and ``Controller`` are the same computation split where a wire can go
+between them (Zenoh nodes): Plant.measure -> Controller.step -> Plant.apply gives
+bit-identical results to ``Simulation``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from snakevhc.app.engine import (
+    CTRL_PD, CTRL_VHC, REC, REC_NAMES, REC_SIZE, STATUS_OK, STATUS_TEXT, engine_buffers, run_periods,
+)
+from snakevhc.app.scenario import Scenario
+from snakevhc.control.layout import TELE_NAMES, TELE_SIZE
+from snakevhc.control.metrics import Metrics, compute_metrics
+from snakevhc.control.paths import HINT_SIZE
+from snakevhc.control.pd import pd_step
+from snakevhc.control.vhc import controller_workspace, vhc_step
+from snakevhc.sim.kernels import rk4_period, saturate, workspace
+from snakevhc.sim.sensors import measure, measurement_size, reconstruct
+
+
+class NoiseSource:
+    """Seeded configuration noise [n_theta (N), n_p (2)], each sample held for n_hold periods.
+
+    Standard normals are drawn N + 2 at a time in order, whatever the sigmas, so the same
+    seed gives the same samples however the run is chunked.
+    """
+
+    def __init__(self, seed: int, N: int, sigma_theta: float, sigma_p: float, n_hold: int = 1):
+        self.N = N
+        self.scale = np.r_[np.full(N, sigma_theta), np.full(2, sigma_p)]
+        self.n_hold = max(1, int(n_hold))
+        self.rng = np.random.default_rng(seed)
+        self._last_index = -1
+        self._last = np.zeros(N + 2)
+        self.silent = not np.any(self.scale > 0)
+
+    def block(self, k0: int, n: int) -> np.ndarray:
+        """Noise rows for periods k0 .. k0 + n - 1 (periods must be requested in order)."""
+        out = np.zeros((n, self.N + 2))
+        if self.silent:
+            return out
+        idx = (np.arange(k0, k0 + n) // self.n_hold)
+        first, last = int(idx[0]), int(idx[-1])
+        new = last - max(first - 1, self._last_index)
+        start = max(first, self._last_index + 1)
+        samples = {}
+        if self._last_index >= first:
+            samples[self._last_index] = self._last
+        if new > 0:
+            draws = self.rng.standard_normal((new, self.N + 2)) * self.scale
+            for j in range(new):
+                samples[start + j] = draws[j]
+            self._last_index = last
+            self._last = draws[-1]
+        for j, i in enumerate(idx):
+            out[j] = samples[int(i)]
+        return out
+
+
+def _limits(sc: Scenario):
+    return np.array([sc.limits.lam_dot_max, sc.limits.phi0_max])
+
+
+@dataclass
+class RunResult:
+    """A finished (or stopped) run: per-period records, status and metrics."""
+
+    scenario: Scenario
+    records: np.ndarray
+    status: int
+    t_stop: float
+    wall_s: float
+    metrics: Metrics | None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_OK
+
+    @property
+    def message(self) -> str:
+        if self.ok:
+            return "ok"
+        return f"diverged at t = {self.t_stop:.3f} s: {STATUS_TEXT[self.status]}"
+
+    def column(self, name: str) -> np.ndarray:
+        return self.records[:, REC[name]]
+
+
+class Simulation:
+    """Plant and controller in one process, advanced by the compiled loop."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        sc = scenario
+        self.N = sc.robot.N
+        self.x, self.cs = sc.initial_arrays()
+        self.k = 0
+        self.rp = sc.robot.pack()
+        self.cp = sc.vhc.pack()
+        self.pp = sc.pd.pack(self.N)
+        self.ctrl_kind = CTRL_VHC if sc.controller == "vhc" else CTRL_PD
+        self.path = sc.path
+        self.pdata = sc.path.data()
+        self.hint = np.zeros(HINT_SIZE)
+        self.hint_true = np.zeros(HINT_SIZE)
+        self.noise = NoiseSource(sc.seed, self.N, sc.noise.sigma_theta, sc.noise.sigma_p, sc.noise_hold_periods)
+        self.buf = engine_buffers(self.N)
+        self.limits = _limits(sc)
+        self.status = STATUS_OK
+        self.last_record = np.zeros(REC_SIZE)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.scenario.control_period
+
+    def advance(self, n: int) -> np.ndarray:
+        """Run n periods; returns their records (fewer rows if the run stopped)."""
+        if self.status != STATUS_OK:
+            return np.zeros((0, REC_SIZE))
+        sc = self.scenario
+        rec = np.empty((n, REC_SIZE))
+        noise = self.noise.block(self.k, n)
+        status, done = run_periods(self.rp, self.x, self.ctrl_kind, self.cp, self.pp, self.cs,
+                                   self.path.kind, self.pdata, self.hint, self.hint_true,
+                                   sc.control_period, sc.substeps, self.k, n, noise, self.limits,
+                                   rec, **self.buf)
+        self.k += int(done)
+        self.status = int(status)
+        if done:
+            self.last_record = rec[done - 1].copy()
+        return rec[:done]
+
+    def run(self, progress=None, chunk: int = 10000) -> RunResult:
+        """Run to the scenario's duration (or divergence); ``progress(fraction)`` per chunk."""
+        sc = self.scenario
+        total = sc.n_periods - self.k
+        out = np.empty((total, REC_SIZE))
+        i = 0
+        t0 = time.perf_counter()
+        while i < total and self.status == STATUS_OK:
+            n = min(chunk, total - i)
+            r = self.advance(n)
+            out[i:i + len(r)] = r
+            i += len(r)
+            if progress:
+                progress(i / total)
+        wall = time.perf_counter() - t0
+        return finish(sc, out[:i], self.status, self.t, wall)
+
+
+def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: float) -> RunResult:
+    """Wrap records in a RunResult with metrics (None if the run is empty)."""
+    metrics = None
+    if len(rec):
+        P = rec[:, [REC["px"], REC["py"]]]
+        dist = path_distance(sc.path, P)
+        metrics = compute_metrics(rec[:, REC["t"]], rec[:, REC["h"]], rec[:, REC["u_norm"]],
+                                  rec[:, REC["u_absmax"]], dist, sc.window_start)
+    return RunResult(sc, rec, status, t_stop, wall, metrics)
+
+
+def path_distance(path, P, stride: int = 10) -> np.ndarray:
+    """Distance to the path at every row of P; expensive kinds are sampled every ``stride`` rows."""
+    try:
+        return path.distance(P)
+    except NotImplementedError:
+        pass
+    idx = np.arange(0, len(P), stride)
+    d = path.distance(P[idx])
+    return np.interp(np.arange(len(P)), idx, d)
+
+
+def simulate(scenario: Scenario, progress=None) -> RunResult:
+    """Run a scenario headless from t = 0."""
+    return Simulation(scenario).run(progress=progress)
+
+
+class Plant:
+    """The simulated robot alone: sensors out, torques in (the Zenoh plant node's core)."""
+
+    def __init__(self, scenario: Scenario):
+        sc = scenario
+        self.scenario = sc
+        self.N = sc.robot.N
+        self.rp = sc.robot.pack()
+        self.x, _ = sc.initial_arrays()
+        self.k = 0
+        self.noise = NoiseSource(sc.seed, self.N, sc.noise.sigma_theta, sc.noise.sigma_p, sc.noise_hold_periods)
+        self.ws = workspace(self.N)
+        self.y = np.zeros(measurement_size(self.N))
+        self.ua = np.zeros(self.N - 1)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.scenario.control_period
+
+    def measure(self) -> np.ndarray:
+        """The sensor readings at the current period (see sim.sensors)."""
+        n = self.noise.block(self.k, 1)[0]
+        measure(self.N, self.rp[2], self.x, n[:self.N], n[self.N:], self.y)
+        return self.y.copy()
+
+    def apply(self, u) -> np.ndarray:
+        """Saturate u and integrate one control period; returns the applied torques."""
+        sc = self.scenario
+        saturate(np.asarray(u, float), sc.robot.u_max, self.ua)
+        rk4_period(self.rp, self.x, self.ua, sc.control_period, sc.substeps, self.ws)
+        self.k += 1
+        return self.ua.copy()
+
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.x)))
+
+
+class Controller:
+    """The controller alone: measurements in, torques and telemetry out."""
+
+    def __init__(self, scenario: Scenario):
+        sc = scenario
+        self.scenario = sc
+        self.N = sc.robot.N
+        _, self.cs = sc.initial_arrays()
+        self.cp = sc.vhc.pack()
+        self.pp = sc.pd.pack(self.N)
+        self.kind = CTRL_VHC if sc.controller == "vhc" else CTRL_PD
+        self.pdata = sc.path.data()
+        self.hint = np.zeros(HINT_SIZE)
+        self.ws = controller_workspace(self.N)
+        self.th, self.thd = np.zeros(self.N), np.zeros(self.N)
+        self.p, self.pd = np.zeros(2), np.zeros(2)
+        self.u = np.zeros(self.N - 1)
+        self.tele = np.zeros(TELE_SIZE)
+        self.hv = np.zeros(6)
+
+    def step(self, y, t: float):
+        """Torques u (N-1) and telemetry (dict) for measurement y taken at time t."""
+        sc = self.scenario
+        reconstruct(self.N, self.cp[2], np.asarray(y, float), self.th, self.thd, self.p, self.pd)
+        if self.kind == CTRL_VHC:
+            vhc_step(self.cp, self.th, self.thd, self.p, self.pd, self.cs, sc.path.kind, self.pdata,
+                     self.hint, sc.control_period, self.u, self.tele, self.ws)
+        else:
+            self.cs[2] = pd_step(self.pp, self.th, self.thd, self.p, self.pd, t, sc.path.kind, self.pdata,
+                                 self.hint, self.u, self.tele, self.hv)
+            self.cs[0] = self.pp[6] * t
+            self.cs[1] = self.pp[6]
+        return self.u.copy(), self.telemetry()
+
+    def telemetry(self) -> dict:
+        d = {n: float(v) for n, v in zip(TELE_NAMES, self.tele)}
+        d.update(lam=float(self.cs[0]), lam_dot=float(self.cs[1]), phi0=float(self.cs[2]),
+                 phi0_dot=float(self.cs[3]))
+        return d
+
+
+__all__ = ["Simulation", "Plant", "Controller", "RunResult", "simulate", "NoiseSource", "REC_NAMES"]
