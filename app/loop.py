@@ -120,6 +120,35 @@ class Simulation:
     def t(self) -> float:
         return self.k * self.scenario.control_period
 
+    def update(self, scenario: Scenario) -> None:
+        """Swap in new parameters (gains, gait, path, friction, noise, limits) keeping the state.
+
+        The number of links and the control period cannot change mid-run: use ``reset``.
+        """
+        old = self.scenario
+        if scenario.robot.N != old.robot.N or scenario.control_period != old.control_period:
+            raise ValueError("robot.N and control_period apply on reset only")
+        self.scenario = scenario
+        self.rp = scenario.robot.pack()
+        self.cp = scenario.vhc.pack()
+        self.pp = scenario.pd.pack(self.N)
+        self.ctrl_kind = CTRL_VHC if scenario.controller == "vhc" else CTRL_PD
+        if scenario.path != old.path:
+            self.path = scenario.path
+            self.pdata = scenario.path.data()
+            self.hint[:] = 0.0
+            self.hint_true[:] = 0.0
+        if scenario.noise != old.noise or scenario.seed != old.seed:
+            # a fresh stream, re-indexed so that it starts at the current period
+            self.noise = NoiseSource(scenario.seed, self.N, scenario.noise.sigma_theta, scenario.noise.sigma_p,
+                                     scenario.noise_hold_periods)
+            self.noise._last_index = self.k // self.noise.n_hold - 1
+        self.limits = _limits(scenario)
+
+    def reset(self, scenario: Scenario | None = None) -> None:
+        """Back to t = 0 with the given (or current) scenario."""
+        self.__init__(scenario or self.scenario)
+
     def advance(self, n: int) -> np.ndarray:
         """Run n periods; returns their records (fewer rows if the run stopped)."""
         if self.status != STATUS_OK:
