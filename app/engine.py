@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from snakevhc.control.layout import (
-    CS_LAM, CS_LAMDOT, CS_PHI0, CS_PHI0DOT, T_SAT, T_SHAPE, T_THERR, T_THREF, T_ULAM, T_UPHI0,
+    CS_LAM, CS_LAMDOT, CS_PHI0, CS_PHI0DOT, T_END, T_SAT, T_SHAPE, T_THERR, T_THREF, T_ULAM, T_UPHI0,
     T_VREF, T_VT, TELE_SIZE,
 )
 from snakevhc.control.paths.kernel import path_eval
@@ -22,7 +22,7 @@ from snakevhc.sim.sensors import measure, reconstruct
 
 REC_NAMES = ("t", "h", "u_norm", "u_absmax", "px", "py", "theta_N", "v_t", "v_ref", "theta_ref",
              "theta_N_err", "phi0", "lam", "lam_dot", "phi0_dot", "shape_err", "u_lam", "u_phi0",
-             "saturated")
+             "saturated", "end_passed")
 REC = {n: i for i, n in enumerate(REC_NAMES)}
 REC_SIZE = len(REC_NAMES)
 
@@ -107,6 +107,7 @@ def run_periods(rp, x, ctrl_kind, cp, pp, cs, kind, pdata, hint, hint_true, T, n
         r[16] = tele[T_ULAM]
         r[17] = tele[T_UPHI0]
         r[18] = tele[T_SAT]
+        r[19] = tele[T_END]
         rk4_period(rp, x, ua, T, n_sub, ws_plant)
         for i in range(x.shape[0]):
             if not math.isfinite(x[i]):

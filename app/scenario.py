@@ -360,3 +360,11 @@ def _tomlable(v):
     if isinstance(v, float) and math.isinf(v):
         return 1e300 if v > 0 else -1e300
     return v
+
+
+# Drawn paths and presets register their kinds from their own module (issue: paths).
+try:
+    import snakevhc.app.path_kinds  # noqa: F401,E402
+except ModuleNotFoundError as _exc:  # pragma: no cover - only while that module does not exist
+    if _exc.name != "snakevhc.app.path_kinds":
+        raise
