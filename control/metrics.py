@@ -46,7 +46,7 @@ def compute_metrics(t, h, u_norm, u_absmax, dist, window_start=None):
     """P1-P4 and rms_dist; the window is [window_start, t_end] (default: second half)."""
     t = np.asarray(t, float)
     t_end = float(t[-1]) if len(t) else 0.0
-    if window_start is None:
+    if window_start is None or window_start >= t_end:
         window_start = 0.5 * t_end
     w = t >= window_start
     if not np.any(w):
