@@ -83,7 +83,7 @@ def cmd_run(args) -> int:
     else:
         print(f"scenario {sc.name}: {sc.description}")
         if not res.ok:
-            print(f"DIVERGED at t = {res.t_stop:.3f} s: {res.message}")
+            print(f"DIVERGED: {res.message}")
         if res.metrics and res.ok:
             m = res.metrics
             print(f"P1 (RMS h, {m.window_s[0]:g}-{m.window_s[1]:g} s) = {m.P1:.6g} {sc.path.h_units}")
