@@ -1,0 +1,137 @@
+"""The `params` service: read and change a running controller's scenario with JSON.
+
+Request (UTF-8 JSON object; an empty payload means {"get": true}):
+    {"get": true}                                   -> current values
+    {"set": {"gains.K_tran": 1.0, "noise.sigma_theta": 0.07, "path": {...}}, "dry_run": false}
+Reply (UTF-8 JSON object, always; the service never raises):
+    {"v": 1, "ok": true, "scenario": <raw scenario dict>}                        (get)
+    {"v": 1, "ok": true, "accepted": {<the set dict>}, "scenario": <raw dict>}    (set)
+    {"v": 1, "ok": false, "error": "<reason naming the field>"}
+Keys are the dotted TOML keys of the scenario (``--set`` syntax); a whole section may be
+given as a table (``"path": {"kind": "circle", "radius": 3}`` replaces [path]). Only the
+sections in SETTABLE may change at run time; robot.N, control_period and the other
+top-level keys are refused (they need a restart). Infinite numbers are sent as +-1e300.
+"""
+from __future__ import annotations
+
+import json
+import math
+import threading
+
+from snakevhc.app.scenario import ScenarioError
+
+SETTABLE = ("gains", "gait", "speed_rule", "model", "vhc", "pd", "path", "noise", "limits")
+MAX_REQUEST_BYTES = 65536
+PARAMS_VERSION = 1
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items() if x is not None}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return 1e300 if v > 0 else -1e300 if v < 0 else None
+    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
+        return _jsonable(v.item())
+    return v
+
+
+def _reply(**kw) -> bytes:
+    return json.dumps({"v": PARAMS_VERSION, **_jsonable(kw)}, allow_nan=False).encode()
+
+
+class ParamsService:
+    """Validates JSON parameter requests against a scenario and applies accepted ones.
+
+    ``get_scenario()`` returns the current Scenario; ``apply_scenario(sc)`` installs a new
+    one (it may raise ValueError to refuse). Both are called from the Zenoh callback
+    thread, so they must be thread-safe; handle() itself is serialized by a lock.
+    """
+
+    def __init__(self, get_scenario, apply_scenario, settable=SETTABLE):
+        self.get_scenario = get_scenario
+        self.apply_scenario = apply_scenario
+        self.settable = tuple(settable)
+        self._lock = threading.Lock()
+        self.accepted = 0
+        self.refused = 0
+
+    def handle(self, payload) -> bytes:
+        """Reply bytes for request bytes (see the module docstring); never raises."""
+        with self._lock:
+            try:
+                return self._handle(payload)
+            except Exception as exc:  # never let a request kill the node
+                self.refused += 1
+                return _reply(ok=False, error=f"internal error: {type(exc).__name__}: {exc}")
+
+    def _handle(self, payload) -> bytes:
+        b = bytes(payload or b"")
+        if len(b) > MAX_REQUEST_BYTES:
+            return self._refuse(f"request larger than {MAX_REQUEST_BYTES} bytes")
+        if not b.strip():
+            req = {}
+        else:
+            try:
+                req = json.loads(b.decode("utf-8"), parse_constant=lambda c: math.nan)
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+                return self._refuse(f"request is not JSON: {exc}")
+        if not isinstance(req, dict):
+            return self._refuse("request must be a JSON object")
+        extra = set(req) - {"get", "set", "dry_run"}
+        if extra:
+            return self._refuse(f"unknown request key(s) {', '.join(sorted(map(str, extra)))}; use get, set, dry_run")
+        if "set" not in req:
+            return _reply(ok=True, scenario=self.get_scenario().raw)
+        changes = req["set"]
+        if not isinstance(changes, dict) or not changes:
+            return self._refuse("set must be a non-empty object of dotted keys")
+        for k, v in changes.items():
+            if not isinstance(k, str) or not k:
+                return self._refuse(f"bad key {k!r}")
+            section = k.split(".", 1)[0]
+            if section not in self.settable:
+                return self._refuse(f"{k} cannot change at run time; settable sections: {', '.join(self.settable)}")
+            if "." not in k and not isinstance(v, dict):
+                return self._refuse(f"{k} must be a table (object)")
+            if _has_nonfinite(v):
+                return self._refuse(f"{k} must be finite, got {v!r}")
+        try:
+            new = self.get_scenario().with_overrides(changes)
+        except ScenarioError as exc:
+            return self._refuse(str(exc))
+        if not req.get("dry_run"):
+            try:
+                self.apply_scenario(new)
+            except (ValueError, ScenarioError) as exc:
+                return self._refuse(str(exc))
+        self.accepted += 1
+        return _reply(ok=True, accepted=changes, scenario=new.raw, dry_run=bool(req.get("dry_run")))
+
+    def _refuse(self, reason: str) -> bytes:
+        self.refused += 1
+        return _reply(ok=False, error=reason)
+
+
+def _has_nonfinite(v) -> bool:
+    if isinstance(v, float):
+        return not math.isfinite(v)
+    if isinstance(v, dict):
+        return any(_has_nonfinite(x) for x in v.values())
+    if isinstance(v, (list, tuple)):
+        return any(_has_nonfinite(x) for x in v)
+    return False
+
+
+def request(session, key: str, body: dict | None = None, timeout: float = 2.0) -> dict:
+    """Client side: query a params queryable and return the decoded reply (ok False on no reply)."""
+    payload = json.dumps(body or {}).encode()
+    try:
+        for reply in session.get(key, payload=payload, timeout=timeout):
+            if reply.ok is not None:
+                return json.loads(bytes(reply.ok.payload.to_bytes()).decode())
+            return {"ok": False, "error": f"error reply: {bytes(reply.err.payload.to_bytes()).decode()!r}"}
+    except Exception as exc:
+        return {"ok": False, "error": f"query failed: {exc}"}
+    return {"ok": False, "error": f"no reply from {key} within {timeout} s"}

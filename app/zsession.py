@@ -1,0 +1,142 @@
+"""Zenoh sessions with safe defaults: loopback only, scouting off, explicit endpoints.
+
+Convention: the robot side (plant node) and the router *listen*, everything else
+*connects*, by default on DEFAULT_ENDPOINT (tcp/127.0.0.1:7447). ``--listen`` and
+``--connect`` (repeatable) replace these defaults; ``--zenoh-config FILE`` loads a full
+zenoh JSON5 config first (its endpoints are kept unless --listen/--connect are given),
+and scouting is always forced off unless the file turns it on explicitly.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import zenoh
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+PASSWORD_ENV = "SNAKEVHC_ZENOH_PASSWORD"
+
+# role -> (listen, connect) defaults when neither --listen nor --connect nor a config file is given
+ROLE_DEFAULTS = {
+    "plant": ([DEFAULT_ENDPOINT], []),
+    "router": ([DEFAULT_ENDPOINT], []),
+    "controller": ([], [DEFAULT_ENDPOINT]),
+    "client": ([], [DEFAULT_ENDPOINT]),
+}
+
+
+class SessionError(RuntimeError):
+    """The Zenoh session could not be opened as configured."""
+
+
+def _set(conf: zenoh.Config, key: str, value) -> None:
+    conf.insert_json5(key, json.dumps(value))
+
+
+def _get(conf: zenoh.Config, key: str):
+    try:
+        return json.loads(conf.get_json(key))
+    except Exception:
+        return None
+
+
+def build_config(mode: str = "peer", listen=None, connect=None, config_file=None, extra: dict | None = None,
+                 tls: dict | None = None, user: str | None = None, password: str | None = None) -> zenoh.Config:
+    """A zenoh.Config: config file (optional), mode, endpoints, scouting off, TLS/usrpwd, extra keys.
+
+    listen/connect None mean "no endpoints" unless a config file supplies them; with nothing
+    at all a peer listens on tcp/127.0.0.1:0 (a random loopback port), never on all interfaces.
+    ``extra`` maps config paths ("transport/shared_memory/enabled") to JSON-able values.
+    """
+    if mode not in ("peer", "client", "router"):
+        raise SessionError(f"mode must be peer, client or router, got {mode!r}")
+    try:
+        conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    except Exception as exc:
+        raise SessionError(f"cannot load zenoh config {config_file}: {exc}") from None
+    _set(conf, "mode", mode)
+    file_listen = _get(conf, "listen/endpoints") if config_file else None
+    file_connect = _get(conf, "connect/endpoints") if config_file else None
+    if listen is None and not (config_file and _explicit(file_listen)):
+        listen = [] if (connect or mode == "client") else ["tcp/127.0.0.1:0"]
+    if listen is not None:
+        _set(conf, "listen/endpoints", list(listen))
+    if connect is not None or not (config_file and _explicit(file_connect)):
+        _set(conf, "connect/endpoints", list(connect or []))
+    scouting = _get(conf, "scouting") or {}
+    for what in ("multicast", "gossip"):
+        if not (config_file and (scouting.get(what) or {}).get("enabled") is True):
+            _set(conf, f"scouting/{what}/enabled", False)
+    if tls:
+        for k, v in tls.items():
+            if v is not None:
+                _set(conf, f"transport/link/tls/{k}", v)
+    if user is not None:
+        _set(conf, "transport/auth/usrpwd/user", user)
+        _set(conf, "transport/auth/usrpwd/password", password or "")
+    for k, v in (extra or {}).items():
+        _set(conf, k, v)
+    return conf
+
+
+def _explicit(endpoints) -> bool:
+    """True if a config file set endpoints (a non-empty list or a per-role dict)."""
+    return bool(endpoints) and endpoints != {"router": ["tcp/[::]:7447"], "peer": ["tcp/[::]:0"]}
+
+
+def open_session(mode: str = "peer", listen=None, connect=None, config_file=None, extra: dict | None = None,
+                 **kw) -> zenoh.Session:
+    """Open a zenoh session with build_config's safe defaults (see there)."""
+    conf = build_config(mode, listen, connect, config_file, extra, **kw)
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        raise SessionError(f"cannot open zenoh {mode} session: {exc}") from None
+
+
+def add_session_args(parser, role: str = "client") -> None:
+    """--listen, --connect, --zenoh-config, --mode, TLS and user/password options."""
+    lis, con = ROLE_DEFAULTS.get(role, ROLE_DEFAULTS["client"])
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to listen on, e.g. tcp/127.0.0.1:7447 or tls/0.0.0.0:7447 (repeatable; "
+                        f"default {', '.join(lis) or 'none'})")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to connect to (repeatable; default {', '.join(con) or 'none'})")
+    g.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="zenoh JSON5 config file (TLS, auth, access control, ...); scouting stays off unless it enables it")
+    if role != "router":
+        g.add_argument("--mode", choices=["peer", "client"], default="peer", help="zenoh session mode (default peer)")
+    g.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate that signs the peer's TLS certificate")
+    g.add_argument("--tls-cert", metavar="PEM", help="own TLS certificate (listening side, or mTLS client)")
+    g.add_argument("--tls-key", metavar="PEM", help="private key of --tls-cert")
+    g.add_argument("--user", help=f"zenoh user/password authentication: user name (password from ${PASSWORD_ENV})")
+    parser.set_defaults(_zenoh_role=role)
+
+
+def session_config_from_args(args) -> dict:
+    """build_config keyword arguments for parsed add_session_args options."""
+    role = getattr(args, "_zenoh_role", "client")
+    mode = "router" if role == "router" else getattr(args, "mode", "peer")
+    listen, connect = args.listen, args.connect
+    if listen is None and connect is None and not args.zenoh_config:
+        listen, connect = ROLE_DEFAULTS.get(role, ROLE_DEFAULTS["client"])
+    tls = None
+    if args.tls_root_ca or args.tls_cert or args.tls_key:
+        tls = {"root_ca_certificate": args.tls_root_ca}
+        if args.tls_cert:
+            side = "listen" if (listen or role in ("plant", "router")) and not connect else "connect"
+            tls[f"{side}_certificate"] = args.tls_cert
+            tls[f"{side}_private_key"] = args.tls_key
+    user = args.user
+    password = os.environ.get(PASSWORD_ENV) if user is not None else None
+    if user is not None and password is None:
+        raise SessionError(f"--user needs the password in the environment variable {PASSWORD_ENV}")
+    return dict(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config, tls=tls,
+                user=user, password=password)
+
+
+def session_from_args(args) -> zenoh.Session:
+    """Open the session described by add_session_args options."""
+    return open_session(**session_config_from_args(args))
