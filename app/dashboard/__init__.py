@@ -1,0 +1,1 @@
+"""The browser dashboard: a viser page that observes and steers a loop through Zenoh (issue 5)."""
