@@ -57,7 +57,8 @@ def run_periods(rp, x, ctrl_kind, cp, pp, cs, kind, pdata, hint, hint_true, T, n
                 noise, limits, rec, ws_plant, ws_ctrl, y, th, thd, p, pd, u, ua, tele, hv):
     """Run n control periods from period index k0; returns (status, periods done).
 
-    noise (n, N + 2): per-period configuration noise [n_theta, n_p] (sensors.measure).
+    noise (n, 3N + 6): per-period noise rows [n_theta, n_p, n_y] (app.noise): configuration
+    noise through the sensors, then additive noise on each reading.
     limits = [lam_dot_max, phi0_max]. rec (n, REC_SIZE) receives one row per period
     (true h and applied torques).
     """
@@ -67,6 +68,8 @@ def run_periods(rp, x, ctrl_kind, cp, pp, cs, kind, pdata, hint, hint_true, T, n
     for k in range(n):
         t = (k0 + k) * T
         measure(N, rp[2], x, noise[k, 0:N], noise[k, N:N + 2], y)
+        for i in range(2 * N + 4):
+            y[i] += noise[k, N + 2 + i]
         reconstruct(N, l_ctrl, y, th, thd, p, pd)
         if ctrl_kind == 0:
             vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws_ctrl)

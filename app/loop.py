@@ -15,6 +15,7 @@ import numpy as np
 from snakevhc.app.engine import (
     CTRL_PD, CTRL_VHC, REC, REC_NAMES, REC_SIZE, STATUS_OK, STATUS_TEXT, engine_buffers, run_periods,
 )
+from snakevhc.app.noise import noise_source
 from snakevhc.app.scenario import Scenario
 from snakevhc.control.layout import TELE_NAMES, TELE_SIZE
 from snakevhc.control.metrics import Metrics, compute_metrics
@@ -23,45 +24,6 @@ from snakevhc.control.pd import pd_step
 from snakevhc.control.vhc import controller_workspace, vhc_step
 from snakevhc.sim.kernels import rk4_period, saturate, workspace
 from snakevhc.sim.sensors import measure, measurement_size, reconstruct
-
-
-class NoiseSource:
-    """Seeded configuration noise [n_theta (N), n_p (2)], each sample held for n_hold periods.
-
-    Standard normals are drawn N + 2 at a time in order, whatever the sigmas, so the same
-    seed gives the same samples however the run is chunked.
-    """
-
-    def __init__(self, seed: int, N: int, sigma_theta: float, sigma_p: float, n_hold: int = 1):
-        self.N = N
-        self.scale = np.r_[np.full(N, sigma_theta), np.full(2, sigma_p)]
-        self.n_hold = max(1, int(n_hold))
-        self.rng = np.random.default_rng(seed)
-        self._last_index = -1
-        self._last = np.zeros(N + 2)
-        self.silent = not np.any(self.scale > 0)
-
-    def block(self, k0: int, n: int) -> np.ndarray:
-        """Noise rows for periods k0 .. k0 + n - 1 (periods must be requested in order)."""
-        out = np.zeros((n, self.N + 2))
-        if self.silent:
-            return out
-        idx = (np.arange(k0, k0 + n) // self.n_hold)
-        first, last = int(idx[0]), int(idx[-1])
-        new = last - max(first - 1, self._last_index)
-        start = max(first, self._last_index + 1)
-        samples = {}
-        if self._last_index >= first:
-            samples[self._last_index] = self._last
-        if new > 0:
-            draws = self.rng.standard_normal((new, self.N + 2)) * self.scale
-            for j in range(new):
-                samples[start + j] = draws[j]
-            self._last_index = last
-            self._last = draws[-1]
-        for j, i in enumerate(idx):
-            out[j] = samples[int(i)]
-        return out
 
 
 def _limits(sc: Scenario):
@@ -110,7 +72,7 @@ class Simulation:
         self.pdata = sc.path.data()
         self.hint = np.zeros(HINT_SIZE)
         self.hint_true = np.zeros(HINT_SIZE)
-        self.noise = NoiseSource(sc.seed, self.N, sc.noise.sigma_theta, sc.noise.sigma_p, sc.noise_hold_periods)
+        self.noise = noise_source(sc)
         self.buf = engine_buffers(self.N)
         self.limits = _limits(sc)
         self.status = STATUS_OK
@@ -139,10 +101,8 @@ class Simulation:
             self.hint[:] = 0.0
             self.hint_true[:] = 0.0
         if scenario.noise != old.noise or scenario.seed != old.seed:
-            # a fresh stream, re-indexed so that it starts at the current period
-            self.noise = NoiseSource(scenario.seed, self.N, scenario.noise.sigma_theta, scenario.noise.sigma_p,
-                                     scenario.noise_hold_periods)
-            self.noise._last_index = self.k // self.noise.n_hold - 1
+            # fresh streams, indexed so that they start at the current period
+            self.noise = noise_source(scenario, start_period=self.k)
         self.limits = _limits(scenario)
 
     def reset(self, scenario: Scenario | None = None) -> None:
@@ -221,7 +181,7 @@ class Plant:
         self.rp = sc.robot.pack()
         self.x, _ = sc.initial_arrays()
         self.k = 0
-        self.noise = NoiseSource(sc.seed, self.N, sc.noise.sigma_theta, sc.noise.sigma_p, sc.noise_hold_periods)
+        self.noise = noise_source(sc)
         self.ws = workspace(self.N)
         self.y = np.zeros(measurement_size(self.N))
         self.ua = np.zeros(self.N - 1)
@@ -233,8 +193,9 @@ class Plant:
     def measure(self) -> np.ndarray:
         """The sensor readings at the current period (see sim.sensors)."""
         n = self.noise.block(self.k, 1)[0]
-        measure(self.N, self.rp[2], self.x, n[:self.N], n[self.N:], self.y)
-        return self.y.copy()
+        N = self.N
+        measure(N, self.rp[2], self.x, n[:N], n[N:N + 2], self.y)
+        return self.y + n[N + 2:]
 
     def apply(self, u) -> np.ndarray:
         """Saturate u and integrate one control period; returns the applied torques."""
@@ -289,4 +250,4 @@ class Controller:
         return d
 
 
-__all__ = ["Simulation", "Plant", "Controller", "RunResult", "simulate", "NoiseSource", "REC_NAMES"]
+__all__ = ["Simulation", "Plant", "Controller", "RunResult", "simulate"]

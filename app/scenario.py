@@ -80,18 +80,41 @@ def _pair(d, k, default):
 
 @dataclass(frozen=True)
 class Noise:
-    """Measurement noise where the paper puts it: sigma_theta [rad] on every link angle
-    (Test 1), sigma_p [m] on the CM position (Test 2); each sample is held for ``hold``
-    seconds (rounded to whole control periods; 0 = one sample per period)."""
+    """Gaussian measurement noise, seeded (app.noise).
+
+    Where the paper puts it (Tests 1-2): sigma_theta [rad] on every link angle,
+    sigma_p [m] on the CM position. On each sensor reading: sigma_phi [rad] (encoders),
+    sigma_theta_N [rad] (head angle), sigma_head [m] (head position), and the rates
+    sigma_phi_dot, sigma_theta_N_dot [rad/s], sigma_head_dot [m/s]. Each sample is held
+    for ``hold`` seconds (rounded to whole control periods; 0 = a new sample every
+    period); ``hold_<signal>`` overrides it for one signal.
+    """
 
     sigma_theta: float = 0.0
     sigma_p: float = 0.0
+    sigma_phi: float = 0.0
+    sigma_theta_N: float = 0.0
+    sigma_head: float = 0.0
+    sigma_phi_dot: float = 0.0
+    sigma_theta_N_dot: float = 0.0
+    sigma_head_dot: float = 0.0
     hold: float = 0.0
+    hold_theta: float | None = None
+    hold_p: float | None = None
+    hold_phi: float | None = None
+    hold_theta_N: float | None = None
+    hold_head: float | None = None
+    hold_phi_dot: float | None = None
+    hold_theta_N_dot: float | None = None
+    hold_head_dot: float | None = None
 
     def __post_init__(self):
-        check_real("noise.sigma_theta", self.sigma_theta, 0.0, 1.0)
-        check_real("noise.sigma_p", self.sigma_p, 0.0, 10.0)
-        check_real("noise.hold", self.hold, 0.0, 10.0)
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name.startswith("sigma_"):
+                check_real(f"noise.{f.name}", v, 0.0, 10.0)
+            elif v is not None:
+                check_real(f"noise.{f.name}", v, 0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -144,10 +167,6 @@ class Scenario:
     @property
     def n_periods(self) -> int:
         return int(round(self.duration / self.control_period))
-
-    @property
-    def noise_hold_periods(self) -> int:
-        return max(1, int(round(self.noise.hold / self.control_period)))
 
     def initial_arrays(self):
         """(x0, cs0): plant state and compensator state at t = 0."""

@@ -77,13 +77,24 @@ def test_same_seed_is_bit_identical_and_chunking_does_not_matter():
     assert not np.array_equal(a.records, c.records)
 
 
-def test_noise_hold_keeps_each_sample():
-    from snakevhc.app.loop import NoiseSource
-    src = NoiseSource(1, 3, 1.0, 1.0, n_hold=4)
+def test_noise_hold_keeps_each_sample_and_groups_are_independent():
+    from snakevhc.app.noise import NoiseSource
+    src = NoiseSource(1, 3, {"theta": 1.0, "phi": 0.5}, {"theta": 4, "phi": 1})
     blk = np.vstack([src.block(0, 3), src.block(3, 7)])
     for i in range(0, 8, 4):
-        assert np.all(blk[i:i + 4] == blk[i])
-    assert not np.array_equal(blk[0], blk[4])
+        assert np.all(blk[i:i + 4, :3] == blk[i, :3])
+    assert not np.array_equal(blk[0, :3], blk[4, :3])
+    assert not np.array_equal(blk[0, 5:7], blk[1, 5:7])  # phi: a new sample every period
+    assert not blk[:, 3:5].any()  # p: sigma 0
+    other = NoiseSource(1, 3, {"theta": 1.0}, {"theta": 4}).block(0, 10)
+    np.testing.assert_array_equal(other[:, :3], blk[:, :3])
+
+
+def test_sensor_noise_reaches_the_controller():
+    ov = ["duration=3", "window_start=0"]
+    quiet = simulate(load_scenario("paper-circle", ov))
+    noisy = simulate(load_scenario("paper-circle", ov + ["noise.sigma_phi=0.01", "noise.sigma_head_dot=0.01"]))
+    assert noisy.ok and not np.array_equal(quiet.records, noisy.records)
 
 
 def test_controller_model_mismatch_test3_still_converges():
