@@ -5,7 +5,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, Path
 
@@ -118,17 +117,27 @@ class Ellipse(Path):
         x, y = self.a * np.cos(t), self.b * np.sin(t)
         return np.c_[self.center[0] + c * x - s * y, self.center[1] + s * x + c * y]
 
-    def distance(self, P):
+    def distance(self, P, chunk=65536):
+        """Euclidean distance to the ellipse: grid start, then Newton on the foot-point angle."""
         P = np.asarray(P, float)
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        d = P - np.asarray(self.center)
+        qx, qy = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        a, b = self.a, self.b
+        grid = np.linspace(0, 2 * np.pi, 64, endpoint=False)
         out = np.empty(len(P))
-        t_grid = np.linspace(0, 2 * np.pi, 256, endpoint=False)
-        G = self._points(t_grid)
-        for k, q in enumerate(P):
-            i = int(np.argmin(np.sum((G - q) ** 2, axis=1)))
-            f = lambda t: float(np.sum((self._points(np.array([t]))[0] - q) ** 2))  # noqa: E731
-            r = minimize_scalar(f, bounds=(t_grid[i] - 0.05, t_grid[i] + 0.05), method="bounded",
-                                options={"xatol": 1e-10})
-            out[k] = math.sqrt(r.fun)
+        for i0 in range(0, len(P), chunk):
+            x, y = qx[i0:i0 + chunk], qy[i0:i0 + chunk]
+            d2 = (a * np.cos(grid)[None, :] - x[:, None]) ** 2 + (b * np.sin(grid)[None, :] - y[:, None]) ** 2
+            t = grid[np.argmin(d2, axis=1)]
+            for _ in range(12):
+                ct, st = np.cos(t), np.sin(t)
+                ex, ey = a * ct - x, b * st - y
+                g1 = -ex * a * st + ey * b * ct
+                g2 = a * a * st * st - ex * a * ct + b * b * ct * ct - ey * b * st
+                step = np.where(g2 > 0, g1 / np.where(g2 > 0, g2, 1.0), 0.0)
+                t = t - np.clip(step, -0.1, 0.1)
+            out[i0:i0 + chunk] = np.hypot(a * np.cos(t) - x, b * np.sin(t) - y)
         return out
 
     def sample(self, n=400):
