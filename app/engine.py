@@ -17,7 +17,7 @@ from snakevhc.control.layout import (
 from snakevhc.control.paths.kernel import path_eval
 from snakevhc.control.pd import pd_step
 from snakevhc.control.vhc import vhc_step
-from snakevhc.sim.kernels import rk4_period
+from snakevhc.sim.kernels import rk4_period, saturate
 from snakevhc.sim.sensors import measure, reconstruct
 
 REC_NAMES = ("t", "h", "u_norm", "u_absmax", "px", "py", "theta_N", "v_t", "v_ref", "theta_ref",
@@ -77,18 +77,12 @@ def run_periods(rp, x, ctrl_kind, cp, pp, cs, kind, pdata, hint, hint_true, T, n
             cs[2] = pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv)
             cs[0] = pp[6] * t
             cs[1] = pp[6]
+        saturate(u, u_max, ua)
         unorm = 0.0
         umax_abs = 0.0
         for i in range(N - 1):
-            v = u[i]
-            if v > u_max:
-                v = u_max
-            elif v < -u_max:
-                v = -u_max
-            ua[i] = v
-            unorm += v * v
-            if abs(v) > umax_abs:
-                umax_abs = abs(v)
+            unorm += ua[i] * ua[i]
+            umax_abs = max(umax_abs, abs(ua[i]))
         path_eval(kind, pdata, hint_true, x[N], x[N + 1], hv)
         r = rec[k]
         r[0] = t

@@ -11,6 +11,7 @@ from snakevhc.control.layout import (
 )
 from snakevhc.control.paths.kernel import path_eval
 from snakevhc.control.stage3_guidance import wrap_angle
+from snakevhc.sim.kernels import saturate
 
 
 @njit(cache=True)
@@ -35,18 +36,10 @@ def pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv):
     thbar_ref = tangent - math.atan(dist / pp[PD_DELTA_LA])
     err = wrap_angle(thbar - thbar_ref)
     phi0 = pp[PD_KTH] * err
-    umax = pp[PD_UMAX]
-    sat = False
     for i in range(N - 1):
         ref = pp[PD_ALPHA] * math.sin(pp[PD_OMEGA] * t + i * pp[PD_DELTA]) + phi0
-        v = pp[PD_KP] * (ref - (th[i] - th[i + 1])) - pp[PD_KD] * (thd[i] - thd[i + 1])
-        if v > umax:
-            v = umax
-            sat = True
-        elif v < -umax:
-            v = -umax
-            sat = True
-        u[i] = v
+        u[i] = pp[PD_KP] * (ref - (th[i] - th[i + 1])) - pp[PD_KD] * (thd[i] - thd[i + 1])
+    sat = saturate(u, pp[PD_UMAX], u)
     cN = math.cos(th[N - 1])
     sN = math.sin(th[N - 1])
     for k in range(tele.shape[0]):

@@ -17,7 +17,7 @@ from snakevhc.control.stage1_body_shape import gait_terms, joint_torques, mass_t
 from snakevhc.control.stage2_head_angle import psi3, u_phi0
 from snakevhc.control.stage2_speed import psi4_times, psi_times, u_lambda
 from snakevhc.control.stage3_guidance import guidance, wrap_angle
-from snakevhc.sim.kernels import relative_link_velocities, viscous_force
+from snakevhc.sim.kernels import relative_link_velocities, saturate, viscous_force
 
 
 def controller_workspace(N: int) -> np.ndarray:
@@ -140,15 +140,7 @@ def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
     joint_torques(m, l, J, c, s, thd, fx, fy, a, Me, u, w, tau, ax, ay)
 
     # ---- actuator limit and anti-windup (Remark 9.1)
-    umax = cp[CP_UMAX]
-    sat = False
-    for i in range(N - 1):
-        if u[i] > umax:
-            u[i] = umax
-            sat = True
-        elif u[i] < -umax:
-            u[i] = -umax
-            sat = True
+    sat = saturate(u, cp[CP_UMAX], u)
     ul = ulam
     up = uphi0
     if sat and cp[CP_AW] != 0.0:
