@@ -4,6 +4,7 @@ from __future__ import annotations
 from numba import njit
 
 from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, KIND_SPLINE
+from snakevhc.control.paths.spline_kernel import spline_eval
 
 # Size of the per-loop scratch array a path kernel may keep between calls (warm starts).
 HINT_SIZE = 8
@@ -61,11 +62,5 @@ def path_eval(kind, data, hint, px, py, out):
 
 @njit(cache=True)
 def _spline_eval(data, hint, px, py, out):
-    """Placeholder until the drawn-path kernel lands: a spline path is refused at build time."""
-    out[0] = 0.0
-    out[1] = 1.0
-    out[2] = 0.0
-    out[3] = 0.0
-    out[4] = 0.0
-    out[5] = 0.0
-    return -1
+    """Signed distance to a drawn (piecewise-cubic) path; see spline_kernel."""
+    return spline_eval(data, hint, px, py, out)
