@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +43,9 @@ def _pieces(points: np.ndarray, closed: bool, smoothing: float):
     n = len(points)
     k = 3 if (closed or n >= 4) else n - 1
     s = n * smoothing ** 2
-    tck, _ = splprep(Q.T, s=s, k=k, per=1 if closed else 0, quiet=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # FITPACK's iteration notes for s > 0
+        tck, _ = splprep(Q.T, s=s, k=k, per=1 if closed else 0, quiet=2)
     t, c, k = tck
     px = PPoly.from_spline((t, np.asarray(c[0]), k))
     py = PPoly.from_spline((t, np.asarray(c[1]), k))

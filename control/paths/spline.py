@@ -38,7 +38,7 @@ class PointsPath(Path):
     def __post_init__(self):
         rep = validate_points(self.points, self.closed, self.smoothing)
         if not rep.ok:
-            raise PathError(rep.message())
+            raise PathError("; ".join(r if r.startswith("path.") else "path.points: " + r for r in rep.reasons))
         object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in rep.points))
         object.__setattr__(self, "closed", bool(self.closed))
         object.__setattr__(self, "smoothing", float(self.smoothing))
@@ -74,7 +74,8 @@ class PointsPath(Path):
         return out
 
     def progress(self, P):
-        """Arc length [m] of the closest point for every row of P (beyond an open end: past it)."""
+        """Arc length [m] of the closest point for every row of P (closed: modulo the length; open: < 0
+        before the start, > length past the end)."""
         P = np.ascontiguousarray(P, dtype=float).reshape(-1, 2)
         seg = np.zeros(len(P), dtype=np.int64)
         par = np.zeros(len(P))
@@ -88,7 +89,7 @@ class PointsPath(Path):
         out[mid] = s0[j] + par[mid] * (s0[j + 1] - s0[j])
         out[seg < 0] = par[seg < 0]
         out[seg >= M] = f.length + par[seg >= M]
-        return out
+        return np.mod(out, f.length) if self.closed else out
 
     def end_passed(self, hint):
         return (not self.closed) and hint[0] != 0.0 and int(hint[1]) == int(self._fit.data[1])
