@@ -67,7 +67,7 @@ TELEMETRY_FIELDS = (
 )
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
-EVENT_NAMES = ("reset", "pause", "resume", "estop", "step")
+EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise.*": ...}}
 MAX_EVENT_BYTES = 4096
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")

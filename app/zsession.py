@@ -41,20 +41,23 @@ def _get(conf: zenoh.Config, key: str):
         return None
 
 
-def build_config(mode: str = "peer", listen=None, connect=None, config_file=None, extra: dict | None = None,
+def build_config(mode: str | None = "peer", listen=None, connect=None, config_file=None, extra: dict | None = None,
                  tls: dict | None = None, user: str | None = None, password: str | None = None) -> zenoh.Config:
     """A zenoh.Config: config file (optional), mode, endpoints, scouting off, TLS/usrpwd, extra keys.
 
+    mode None keeps the config file's mode (peer without a file).
     listen/connect None mean "no endpoints" unless a config file supplies them; with nothing
     at all a peer listens on tcp/127.0.0.1:0 (a random loopback port), never on all interfaces.
     ``extra`` maps config paths ("transport/shared_memory/enabled") to JSON-able values.
     """
-    if mode not in ("peer", "client", "router"):
+    if mode not in (None, "peer", "client", "router"):
         raise SessionError(f"mode must be peer, client or router, got {mode!r}")
     try:
         conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     except Exception as exc:
         raise SessionError(f"cannot load zenoh config {config_file}: {exc}") from None
+    if mode is None:  # the config file's mode, else peer
+        mode = (_get(conf, "mode") if config_file else None) or "peer"
     _set(conf, "mode", mode)
     file_listen = _get(conf, "listen/endpoints") if config_file else None
     file_connect = _get(conf, "connect/endpoints") if config_file else None
@@ -107,7 +110,8 @@ def add_session_args(parser, role: str = "client") -> None:
     g.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config file (TLS, auth, access control, ...); scouting stays off unless it enables it")
     if role != "router":
-        g.add_argument("--mode", choices=["peer", "client"], default="peer", help="zenoh session mode (default peer)")
+        g.add_argument("--mode", choices=["peer", "client"], default=None,
+                       help="zenoh session mode (default: the config file's, else peer)")
     g.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate that signs the peer's TLS certificate")
     g.add_argument("--tls-cert", metavar="PEM", help="own TLS certificate (listening side, or mTLS client)")
     g.add_argument("--tls-key", metavar="PEM", help="private key of --tls-cert")
@@ -118,7 +122,7 @@ def add_session_args(parser, role: str = "client") -> None:
 def session_config_from_args(args) -> dict:
     """build_config keyword arguments for parsed add_session_args options."""
     role = getattr(args, "_zenoh_role", "client")
-    mode = "router" if role == "router" else getattr(args, "mode", "peer")
+    mode = "router" if role == "router" else getattr(args, "mode", None)
     listen, connect = args.listen, args.connect
     if listen is None and connect is None and not args.zenoh_config:
         listen, connect = ROLE_DEFAULTS.get(role, ROLE_DEFAULTS["client"])

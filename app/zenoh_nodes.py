@@ -1,0 +1,699 @@
+"""The plant node (simulated robot) and the controller node, talking the wire protocol over Zenoh.
+
+Plant: publishes `state` every period, applies the torques of `cmd`. Lockstep: waits for
+the command answering each state (re-sending the state every `retransmit` s meanwhile), so
+the run is bit-identical to Simulation. Real time: a wall-clock loop that applies, at each
+tick, the latest valid command; zero torque when none arrived within the watchdog time.
+E-stop latches zero torque until a reset event. Controller: answers each new state with a
+command, estimates rates if the robot sends none, stops commanding when the state is stale,
+serves `params`, publishes `telemetry`. Bad messages are dropped and counted, never applied.
+"""
+from __future__ import annotations
+
+import math
+import random
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from snakevhc.app import wire
+from snakevhc.app.engine import CTRL_PD, CTRL_VHC
+from snakevhc.app.loop import Controller, Plant
+from snakevhc.app.params_service import ParamsService
+from snakevhc.control.rate_estimator import RateFilter, fill_rates
+
+DEFAULT_WATCHDOG = 0.05
+DEFAULT_STALE = 0.05
+LAT_RING = 1 << 17
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _publisher(session, key):
+    return session.declare_publisher(key, express=True, priority=zenoh.Priority.REAL_TIME,
+                                     congestion_control=zenoh.CongestionControl.DROP)
+
+
+def _new_epoch() -> int:
+    return random.SystemRandom().randrange(1, 2**32)
+
+
+def sleep_until(target: float) -> None:
+    """Sleep (then yield-spin the last 0.3 ms) until perf_counter() >= target."""
+    while True:
+        rem = target - time.perf_counter()
+        if rem <= 0:
+            return
+        if rem > 6e-4:
+            time.sleep(rem - 4e-4)
+        else:
+            time.sleep(0)
+
+
+@dataclass
+class LinkStats:
+    """Counters and latency samples of one end of the link."""
+
+    bad: int = 0           # undecodable / wrong size / version / non-finite
+    duplicate: int = 0
+    stale: int = 0
+    missed: int = 0        # deadlines missed
+    periods: int = 0
+    watchdog_trips: int = 0
+    lost_links: int = 0
+    lat: np.ndarray = field(default_factory=lambda: np.zeros(LAT_RING))
+    n_lat: int = 0
+    last_error: str = ""
+
+    def add_latency(self, s: float) -> None:
+        self.lat[self.n_lat % LAT_RING] = s
+        self.n_lat += 1
+
+    def summary(self) -> dict:
+        lat = self.lat[:min(self.n_lat, LAT_RING)]
+        pct = (np.percentile(lat, [50, 99, 99.9]) * 1e3).tolist() if len(lat) else [math.nan] * 3
+        return dict(periods=self.periods, bad=self.bad, duplicate=self.duplicate, stale=self.stale,
+                    missed=self.missed, miss_share=self.missed / self.periods if self.periods else 0.0,
+                    watchdog_trips=self.watchdog_trips, lost_links=self.lost_links, latency_samples=len(lat),
+                    latency_ms_p50=pct[0], latency_ms_p99=pct[1], latency_ms_p999=pct[2],
+                    latency_ms_max=float(lat.max() * 1e3) if len(lat) else math.nan)
+
+
+class _Node:
+    """Signal handling and shutdown shared by both nodes."""
+
+    def __init__(self, session, robot):
+        self.session = session
+        self.keys = wire.keys(robot)
+        self.stop = threading.Event()
+        self.exit_code = 0
+
+    def serve(self) -> int:
+        """Run self.loop in a worker thread; the main thread waits for a signal or the end."""
+        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        if threading.current_thread() is threading.main_thread():
+            for s in old:
+                signal.signal(s, lambda *_: self.stop.set())
+        worker = threading.Thread(target=self._run_loop, daemon=True)
+        worker.start()
+        try:
+            while not self.stop.wait(0.1):
+                pass
+        finally:
+            self.shutdown()
+            worker.join(2.0)
+            if threading.current_thread() is threading.main_thread():
+                for s, h in old.items():
+                    signal.signal(s, h)
+        return self.exit_code
+
+    def _run_loop(self):
+        try:
+            self.loop()
+        except zenoh.ZError:
+            pass  # session closed while blocked in recv
+        except Exception as exc:  # pragma: no cover - reported, never silent
+            if not self.stop.is_set():
+                _log(f"snakevhc: {type(self).__name__} failed: {type(exc).__name__}: {exc}")
+                self.exit_code = 1
+        finally:
+            self.stop.set()
+
+    def shutdown(self):
+        self.stop.set()
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+
+class PlantNode(_Node):
+    """The simulated robot on the wire (see the module docstring)."""
+
+    def __init__(self, scenario, session, robot="sim", lockstep=False, watchdog=DEFAULT_WATCHDOG,
+                 duration=None, with_rates=True, drop_state=0.0, fault_seed=1, record=None,
+                 retransmit=0.02, quiet=False, report_every=5.0):
+        super().__init__(session, robot)
+        self.sc = scenario
+        self.plant = Plant(scenario)
+        self.N = scenario.robot.N
+        self.lockstep = bool(lockstep)
+        self.watchdog = float(watchdog)
+        self.duration = scenario.duration if duration is None else float(duration)
+        self.with_rates = with_rates
+        self.drop_state = float(drop_state)
+        self.fault_rng = random.Random(fault_seed)
+        self.record_path = record
+        self.retransmit = float(retransmit)
+        self.quiet = quiet
+        self.report_every = report_every
+        self.epoch = _new_epoch()
+        self.seq = 0
+        self.stats = LinkStats()
+        self.lock = threading.Lock()
+        self.estop = False
+        self.paused = False
+        self.pending = []       # events for the loop: ("reset", sc) / ("step",) / ("noise", dict)
+        self.cmd_epoch = None
+        self.cmd_seq = -1
+        self.latest = None      # (u, state_seq, arrival perf_counter)
+        self.pub_time = np.zeros(4096)
+        self.wd_tripped = False
+        self.saturated = False
+        self.bad_since = False
+        self.rows = []
+        self.state_buf = b""
+        self.wait_since = None
+        self.state_pub = _publisher(session, self.keys.state)
+        self.cmd_sub = session.declare_subscriber(self.keys.cmd, zenoh.handlers.FifoChannel(1024))
+        self.ev_sub = session.declare_subscriber(self.keys.events, self._on_event)
+        self.token = session.liveliness().declare_token(self.keys.alive_plant)
+        self.ctl_watch = session.liveliness().declare_subscriber(self.keys.alive_controller, self._on_alive,
+                                                                 history=True)
+
+    # -- callbacks (Zenoh threads; light work only) --
+    def _on_alive(self, sample):
+        self.say("controller " + ("present" if sample.kind == zenoh.SampleKind.PUT else "gone (liveliness lost)"))
+
+    def _on_event(self, sample):
+        try:
+            ev = wire.decode_event(sample.payload.to_bytes())
+        except wire.WireError as exc:
+            self.stats.bad += 1
+            self.say(f"dropped bad event: {exc}")
+            return
+        name = ev["event"]
+        with self.lock:
+            if name == "estop":
+                self.estop = True
+            elif name == "pause":
+                self.paused = True
+            elif name == "resume":
+                self.paused = False
+            elif name == "reset":
+                self.pending.append(("reset",))
+            elif name == "step":
+                self.pending.append(("step",))
+            elif name == "set":
+                self.pending.append(("set", ev.get("values")))
+        self.say(f"event {name}" + (" (latched: zero torque until reset)" if name == "estop" else ""))
+
+    def say(self, msg):
+        if not self.quiet:
+            _log(f"plant[{self.keys.robot}] t={self.plant.t:.3f}: {msg}")
+
+    # -- state out --
+    def flags(self) -> int:
+        f = wire.LOCKSTEP if self.lockstep else 0
+        if self.estop:
+            f |= wire.ESTOP
+        if self.paused:
+            f |= wire.PAUSED
+        if self.wd_tripped:
+            f |= wire.WATCHDOG_TRIPPED
+        if self.saturated:
+            f |= wire.SATURATED
+        if self.bad_since:
+            f |= wire.BAD_INPUT
+        if not self.plant.finite():
+            f |= wire.DIVERGED
+        return f
+
+    def publish_state(self, resend=False):
+        if not resend:
+            self.seq += 1
+            y = self.plant.measure()
+            msg = wire.state_from_measurement(self.seq, self.plant.t, self.N, y, self.flags(),
+                                              with_rates=self.with_rates, epoch=self.epoch)
+            self.state_buf = wire.encode_state(msg)
+            self.bad_since = False
+        if self.drop_state and self.fault_rng.random() < self.drop_state:
+            return  # injected fault: this state message is lost
+        self.pub_time[self.seq % 4096] = time.perf_counter()
+        self.state_pub.put(self.state_buf)
+
+    # -- commands in --
+    def accept_cmd(self, sample):
+        """The torques of a valid, fresh command sample, else None (dropped and counted)."""
+        arrival = time.perf_counter()
+        try:
+            c = wire.decode_cmd(sample.payload.to_bytes())
+            if len(c.u) != self.N - 1:
+                raise wire.WireError(f"cmd has {len(c.u)} torques, robot has {self.N - 1} joints")
+        except wire.WireError as exc:
+            self.stats.bad += 1
+            self.bad_since = True
+            if self.stats.bad <= 5 or self.stats.bad % 1000 == 0:
+                self.say(f"dropped bad cmd ({self.stats.bad} so far): {exc}")
+            return None
+        if c.epoch != self.cmd_epoch:
+            if self.cmd_epoch is not None:
+                self.say("new controller run (epoch changed)")
+            self.cmd_epoch, self.cmd_seq = c.epoch, -1
+        if c.seq <= self.cmd_seq:
+            self.stats.duplicate += 1
+            return None
+        if c.state_seq > self.seq or c.state_seq + max(2, int(self.watchdog / self.sc.control_period)) < self.seq:
+            self.stats.stale += 1
+            return None
+        if self.latest is not None and c.state_seq < self.latest[1]:
+            self.stats.stale += 1
+            return None
+        self.cmd_seq = c.seq
+        if c.state_seq == self.seq:
+            self.stats.add_latency(arrival - self.pub_time[c.state_seq % 4096])
+        if self.wd_tripped:
+            self.say(f"command link recovered after watchdog trip; applying commands again")
+            self.wd_tripped = False
+        return c.u, c.state_seq, arrival
+
+    def _apply(self, u):
+        zero = self.estop or self.paused or u is None
+        ua = self.plant.apply(np.zeros(self.N - 1) if zero else u)
+        self.saturated = (not zero) and bool(np.any(np.abs(u) > self.sc.robot.u_max))
+        self.stats.periods += 1
+        self.rows.append((time.time(), self.plant.t, self.seq, self.flags(), float(np.linalg.norm(ua)), ua))
+        return ua
+
+    def _handle_pending(self):
+        with self.lock:
+            pend, self.pending = self.pending, []
+        stepped = False
+        for p in pend:
+            if p[0] == "reset":
+                self.plant = Plant(self.sc)
+                self.estop = False
+                self.wd_tripped = False
+                self.latest = None
+                self.epoch = _new_epoch()
+                self.say("reset: t = 0, e-stop cleared, new epoch")
+            elif p[0] == "step":
+                stepped = True
+            elif p[0] == "set" and isinstance(p[1], dict):
+                try:
+                    keys = {k: v for k, v in p[1].items() if str(k).startswith("noise.")}
+                    if keys:
+                        self.sc = self.sc.with_overrides(keys)
+                        k = self.plant.k
+                        self.plant.scenario = self.sc
+                        from snakevhc.app.loop import NoiseSource
+                        n = self.sc.noise
+                        self.plant.noise = NoiseSource(self.sc.seed, self.N, n.sigma_theta, n.sigma_p,
+                                                       self.sc.noise_hold_periods)
+                        self.plant.noise._last_index = k // self.plant.noise.n_hold - 1
+                        self.say(f"sensor noise set: {keys}")
+                except Exception as exc:
+                    self.say(f"refused set event: {exc}")
+        return stepped
+
+    def done(self) -> bool:
+        return self.plant.t >= self.duration - 1e-12 or not self.plant.finite()
+
+    # -- loops --
+    def loop(self):
+        mode = "lockstep" if self.lockstep else f"real time at {1 / self.sc.control_period:.0f} Hz"
+        self.say(f"running {self.sc.name}, {mode}, watchdog {self.watchdog * 1e3:.0f} ms, "
+                 f"{'with' if self.with_rates else 'without'} rates")
+        (self.loop_lockstep if self.lockstep else self.loop_realtime)()
+        if not self.plant.finite():
+            self.say("state diverged: stopped")
+            self.exit_code = 3
+
+    def loop_lockstep(self):
+        resender = threading.Thread(target=self._resend_loop, daemon=True)
+        resender.start()
+        while not self.stop.is_set() and not self.done():
+            self._handle_pending()
+            if self.paused:
+                self.publish_state(resend=bool(self.state_buf))
+                self.stop.wait(0.05)
+                continue
+            self.publish_state()
+            self.wait_since = time.perf_counter()
+            got = None
+            while got is None and not self.stop.is_set():
+                got = self.accept_cmd(self.cmd_sub.recv())
+                if got is not None and got[1] != self.seq:
+                    got = None
+            self.wait_since = None
+            if got is None:
+                break
+            self.latest = got
+            self._apply(got[0])
+        self.stop.set()
+
+    def _resend_loop(self):
+        """Lockstep: re-send the state while its command is overdue; report the watchdog."""
+        last_sent = None
+        while not self.stop.wait(0.005):
+            ws = self.wait_since
+            if ws is None:
+                last_sent = None
+                continue
+            now = time.perf_counter()
+            waited = now - ws
+            if waited >= self.watchdog and not self.wd_tripped:
+                self.wd_tripped = True
+                self.stats.watchdog_trips += 1
+                self.say(f"watchdog: no command for {self.watchdog * 1e3:.0f} ms (lockstep: waiting, no torque)")
+            if waited >= self.retransmit and (last_sent is None or now - last_sent >= self.retransmit):
+                last_sent = now
+                try:
+                    self.publish_state(resend=True)
+                except Exception:
+                    return
+
+    def loop_realtime(self):
+        T = self.sc.control_period
+        rx = threading.Thread(target=self._rx_loop, daemon=True)
+        rx.start()
+        t0 = time.perf_counter() + 0.01
+        k = 0
+        last_report = time.perf_counter()
+        self.publish_state()
+        while not self.stop.is_set() and not self.done():
+            k += 1
+            target = t0 + k * T
+            sleep_until(target)
+            now = time.perf_counter()
+            if now - target > T:  # we overran a whole period ourselves: re-anchor the clock
+                self.stats.missed += int((now - target) / T)
+                t0 = now - k * T
+            stepped = self._handle_pending()
+            if self.paused and not stepped:
+                if k % 50 == 0:
+                    self.publish_state(resend=True)
+                continue
+            with self.lock:
+                latest = self.latest
+            u = None
+            if latest is not None and now - latest[2] <= self.watchdog:
+                u = latest[0]
+                if latest[1] != self.seq:
+                    self.stats.missed += 1
+            else:
+                self.stats.missed += 1
+                if not self.wd_tripped:
+                    self.wd_tripped = True
+                    self.stats.watchdog_trips += 1
+                    self.say(f"watchdog: no command for {self.watchdog * 1e3:.0f} ms, applying zero torque")
+            self._apply(u)
+            self.publish_state()
+            if self.report_every and now - last_report > self.report_every:
+                last_report = now
+                s = self.stats.summary()
+                self.say(f"latency p50 {s['latency_ms_p50']:.3f} ms p99 {s['latency_ms_p99']:.3f} ms, "
+                         f"missed {s['missed']}/{s['periods']}, bad {s['bad']}, stale {s['stale']}")
+        self.stop.set()
+
+    def _rx_loop(self):
+        try:
+            while not self.stop.is_set():
+                s = self.cmd_sub.recv()
+                got = self.accept_cmd(s)
+                if got is not None:
+                    with self.lock:
+                        self.latest = got
+        except zenoh.ZError:
+            pass
+
+    def write_record(self):
+        """Save per-period rows, the final state and the link statistics (npz)."""
+        if not self.record_path:
+            return
+        import json
+        rows = self.rows
+        n = len(rows)
+        np.savez(self.record_path,
+                 wall=np.array([r[0] for r in rows]), t=np.array([r[1] for r in rows]),
+                 seq=np.array([r[2] for r in rows], np.int64), flags=np.array([r[3] for r in rows], np.int64),
+                 u_norm=np.array([r[4] for r in rows]),
+                 u=np.array([r[5] for r in rows]).reshape(n, self.N - 1), x=self.plant.x,
+                 latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
+                 stats=json.dumps(self.stats.summary()))
+
+    def serve(self) -> int:
+        try:
+            code = super().serve()
+        finally:
+            self.write_record()
+            s = self.stats.summary()
+            self.say(f"stopped: {s['periods']} periods, latency p50 {s['latency_ms_p50']:.3f} ms p99 "
+                     f"{s['latency_ms_p99']:.3f} ms, missed {s['missed']}, bad {s['bad']}, dup {s['duplicate']}, "
+                     f"stale {s['stale']}, watchdog trips {s['watchdog_trips']}")
+        return code
+
+
+def update_controller(ctrl: Controller, sc) -> None:
+    """Swap parameters of a running Controller keeping its compensator state (like Simulation.update)."""
+    old = ctrl.scenario
+    if sc.robot.N != old.robot.N or sc.control_period != old.control_period:
+        raise ValueError("robot.N and control_period apply on restart only")
+    ctrl.scenario = sc
+    ctrl.cp = sc.vhc.pack()
+    ctrl.pp = sc.pd.pack(ctrl.N)
+    ctrl.kind = CTRL_VHC if sc.controller == "vhc" else CTRL_PD
+    if sc.path != old.path:
+        ctrl.pdata = sc.path.data()
+        ctrl.hint[:] = 0.0
+
+
+class RunningMetrics:
+    """P1-P4 so far (section IX): P1/P4 RMS over t >= window_start (all t if None), P2 last exit of |h0|/3, P3 max |u|."""
+
+    def __init__(self, window_start):
+        self.ws = window_start
+        self.h0 = None
+        self.n = 0
+        self.sh = 0.0
+        self.su = 0.0
+        self.p2 = 0.0
+        self.p3 = 0.0
+        self.outside = False
+
+    def add(self, t, h, u):
+        if self.h0 is None:
+            self.h0 = abs(h)
+        un = float(np.dot(u, u))
+        self.p3 = max(self.p3, float(np.max(np.abs(u))) if len(u) else 0.0)
+        if abs(h) > self.h0 / 3.0:
+            self.outside, self.p2 = True, math.inf
+        elif self.outside:
+            self.outside, self.p2 = False, t
+        if self.ws is None or t >= self.ws:
+            self.n += 1
+            self.sh += h * h
+            self.su += un
+
+    def values(self):
+        if not self.n:
+            return dict(P1=math.nan, P2=self.p2, P3=self.p3, P4=math.nan)
+        return dict(P1=math.sqrt(self.sh / self.n), P2=self.p2, P3=self.p3, P4=math.sqrt(self.su / self.n))
+
+
+class ControllerNode(_Node):
+    """The controller on the wire (see the module docstring)."""
+
+    def __init__(self, scenario, session, robot="sim", stale=DEFAULT_STALE, telemetry_every=10,
+                 rate_filter: RateFilter | None = None, quiet=False, record=None, report_every=5.0):
+        super().__init__(session, robot)
+        self.sc = scenario
+        self.N = scenario.robot.N
+        self.ctrl = Controller(scenario)
+        self.stale = float(stale)
+        self.telemetry_every = max(1, int(telemetry_every))
+        self.rate_filter = rate_filter or RateFilter(n_angles=self.N)
+        self.rate_state = None
+        self.quiet = quiet
+        self.record_path = record
+        self.report_every = report_every
+        self.epoch = _new_epoch()
+        self.seq = 0
+        self.tseq = 0
+        self.stats = LinkStats()
+        self.lock = threading.Lock()
+        self.pending_sc = None
+        self.state_epoch = None
+        self.state_seq = -1
+        self.last_state_wall = None
+        self.is_stale = False
+        self.last_cmd = None
+        self.last_tele = {}
+        self.metrics = RunningMetrics(scenario.window_start)
+        self.params = ParamsService(lambda: self._current_sc(), self._apply_sc)
+        self.cmd_pub = _publisher(session, self.keys.cmd)
+        self.tele_pub = session.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
+        self.events_pub = session.declare_publisher(self.keys.events)
+        self.state_sub = session.declare_subscriber(self.keys.state, zenoh.handlers.FifoChannel(256))
+        self.ev_sub = session.declare_subscriber(self.keys.events, self._on_event)
+        self.queryable = session.declare_queryable(self.keys.params, self._on_query)
+        self.token = session.liveliness().declare_token(self.keys.alive_controller)
+        self.plant_watch = session.liveliness().declare_subscriber(self.keys.alive_plant, self._on_alive, history=True)
+
+    def say(self, msg):
+        if not self.quiet:
+            _log(f"controller[{self.keys.robot}]: {msg}")
+
+    def _current_sc(self):
+        with self.lock:
+            return self.pending_sc or self.sc
+
+    def _apply_sc(self, sc):
+        if sc.robot.N != self.N or sc.control_period != self.sc.control_period:
+            raise ValueError("robot.N and control_period cannot change while running")
+        old = self._current_sc()
+        with self.lock:
+            self.pending_sc = sc
+        if sc.noise != old.noise:  # sensor noise lives on the (simulated) robot
+            n = sc.noise
+            self.events_pub.put(wire.encode_event("set", values={"noise.sigma_theta": n.sigma_theta,
+                                                                 "noise.sigma_p": n.sigma_p, "noise.hold": n.hold}))
+
+    def _on_query(self, query):
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            query.reply(query.key_expr, self.params.handle(payload))
+        except Exception as exc:  # never let a query take the node down
+            self.say(f"params query failed: {exc}")
+
+    def _on_event(self, sample):
+        try:
+            ev = wire.decode_event(sample.payload.to_bytes())
+        except wire.WireError:
+            return
+        if ev["event"] == "reset":
+            self.say("reset event: controller restarts with the robot")
+
+    def _on_alive(self, sample):
+        self.say("plant " + ("present" if sample.kind == zenoh.SampleKind.PUT else "gone (liveliness lost)"))
+
+    def loop(self):
+        mon = threading.Thread(target=self._monitor, daemon=True)
+        mon.start()
+        self.say(f"running {self.sc.name} ({self.sc.controller}), stale after {self.stale * 1e3:.0f} ms")
+        recv, try_recv = self.state_sub.recv, self.state_sub.try_recv
+        last_report = time.perf_counter()
+        while not self.stop.is_set():
+            sample = recv()
+            t_rx = time.perf_counter()
+            nxt = try_recv()
+            while nxt is not None:  # keep only the newest state
+                self.stats.stale += 1
+                sample, nxt = nxt, try_recv()
+            self.handle_state(sample, t_rx)
+            if self.report_every and t_rx - last_report > self.report_every:
+                last_report = t_rx
+                s = self.stats.summary()
+                self.say(f"compute p50 {s['latency_ms_p50']:.3f} ms p99 {s['latency_ms_p99']:.3f} ms, "
+                         f"lost {s['missed']}, bad {s['bad']}, dup {s['duplicate']}, stale {s['stale']}")
+
+    def handle_state(self, sample, t_rx):
+        try:
+            m = wire.decode_state(sample.payload.to_bytes())
+            if len(m.phi) != self.N - 1:
+                raise wire.WireError(f"state has {len(m.phi)} joints, controller expects {self.N - 1}")
+        except wire.WireError as exc:
+            self.stats.bad += 1
+            if self.stats.bad <= 5 or self.stats.bad % 1000 == 0:
+                self.say(f"dropped bad state ({self.stats.bad} so far): {exc}")
+            return
+        if m.epoch != self.state_epoch:
+            if self.state_epoch is not None:
+                self.say("new robot run (epoch changed): controller state reset")
+            sc = self._current_sc()
+            with self.lock:
+                self.sc, self.pending_sc = sc, None
+            self.ctrl = Controller(sc)
+            self.rate_state = None
+            self.metrics = RunningMetrics(sc.window_start)
+            self.state_epoch, self.state_seq, self.last_cmd = m.epoch, -1, None
+        if m.seq == self.state_seq and self.last_cmd is not None:
+            self.stats.duplicate += 1  # a re-sent state: answer it again, never step twice
+            self.cmd_pub.put(self.last_cmd)
+            return
+        if m.seq <= self.state_seq:
+            self.stats.stale += 1
+            return
+        if self.state_seq >= 0 and m.seq > self.state_seq + 1:
+            self.stats.missed += m.seq - self.state_seq - 1  # states lost on the way
+        self.state_seq = m.seq
+        if self.is_stale:
+            self.say(f"state link recovered after {t_rx - (self.last_state_wall or t_rx):.3f} s; commanding again")
+            self.is_stale = False
+        self.last_state_wall = t_rx
+        with self.lock:
+            new_sc, self.pending_sc = self.pending_sc, None
+        if new_sc is not None:
+            try:
+                update_controller(self.ctrl, new_sc)
+                self.sc = new_sc
+            except ValueError as exc:
+                self.say(f"parameter update refused: {exc}")
+        y, has_rates = wire.measurement_from_state(m)
+        if not has_rates:
+            self.rate_state = fill_rates(self.rate_filter, self.rate_state, m.t, y, self.N)
+        u, tele = self.ctrl.step(y, m.t)
+        self.seq += 1
+        flags = 0 if has_rates else wire.CTRL_ESTIMATED_RATES
+        buf = wire.encode_cmd(wire.CmdMsg(self.seq, m.seq, time.time(), u, flags=flags, epoch=self.epoch))
+        self.cmd_pub.put(buf)
+        self.last_cmd = buf
+        dt = time.perf_counter() - t_rx
+        self.stats.add_latency(dt)
+        self.stats.periods += 1
+        if dt > self.sc.control_period:
+            self.stats.missed += 1
+        self.metrics.add(m.t, tele["h"], u)
+        if self.seq % self.telemetry_every == 0:
+            self.publish_telemetry(m, tele, u, has_rates, dt)
+
+    def publish_telemetry(self, m, tele, u, has_rates, latency, stale=False):
+        v = dict(tele)
+        v.update(u_norm=float(np.linalg.norm(u)), u_absmax=float(np.max(np.abs(u))), px=float(self.ctrl.p[0]),
+                 py=float(self.ctrl.p[1]), theta_N=float(m.theta_N) if m is not None else math.nan,
+                 state_seq=float(self.state_seq), state_age=0.0, latency=latency, bad_msgs=float(self.stats.bad),
+                 missed=float(self.stats.missed))
+        v.update(self.metrics.values())
+        self.last_tele = v
+        flags = (0 if has_rates else wire.CTRL_ESTIMATED_RATES) | (wire.CTRL_STALE if stale else 0)
+        self.tseq += 1
+        self.tele_pub.put(wire.encode_telemetry(wire.TelemetryMsg(self.tseq, time.time(), v, flags, self.epoch)))
+
+    def _monitor(self):
+        """Report a stale state link (no command is sent without a fresh state) and its recovery."""
+        while not self.stop.wait(0.01):
+            last = self.last_state_wall
+            if last is None or self.is_stale:
+                continue
+            age = time.perf_counter() - last
+            if age > self.stale:
+                self.is_stale = True
+                self.stats.lost_links += 1
+                self.say(f"state stale ({age * 1e3:.0f} ms): link lost, not commanding")
+                try:
+                    v = dict(self.last_tele, state_age=age)
+                    self.tseq += 1
+                    self.tele_pub.put(wire.encode_telemetry(wire.TelemetryMsg(self.tseq, time.time(), v,
+                                                                              wire.CTRL_STALE, self.epoch)))
+                except Exception:
+                    pass
+
+    def serve(self) -> int:
+        try:
+            return super().serve()
+        finally:
+            s = self.stats.summary()
+            if self.record_path:
+                import json
+                np.savez(self.record_path, latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
+                         stats=json.dumps(s))
+            self.say(f"stopped: {s['periods']} commands, compute p50 {s['latency_ms_p50']:.3f} ms p99 "
+                     f"{s['latency_ms_p99']:.3f} ms, lost {s['missed']}, bad {s['bad']}, dup {s['duplicate']}, "
+                     f"stale {s['stale']}")
