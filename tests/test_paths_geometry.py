@@ -142,6 +142,8 @@ def test_gradient_is_unit_normal_and_h_changes_sign_across(path, seed):
         assert path.eval(c + eps * n)[0] > 0 > path.eval(c - eps * n)[0]
         # near the curve: gradient and Hessian agree with finite differences
         p = c + rng.uniform(-0.3, 0.3) * min(rmin, 1.0) * n
+        if not path.closed and not 1e-3 < path.progress(p)[0] < path.length - 1e-3:
+            continue  # the Hessian jumps where the curve meets its straight continuation
         h, g, H = path.eval(p)
         e = 1e-6
         fd = np.array([(path.eval(p + e * u)[0] - path.eval(p - e * u)[0]) / (2 * e) for u in np.eye(2)])

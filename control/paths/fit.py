@@ -9,6 +9,7 @@ import numpy as np
 from scipy.interpolate import PPoly, splprep
 
 from snakevhc.control.paths.spline_kernel import HDR
+from snakevhc.control.paths.validation import PathError
 
 SEG_MAX_LEN = 0.25        # [m] pieces are cut to at most this length ...
 SEG_MAX_TURN = math.pi / 6  # ... and at most this much turning, so each is nearly straight
@@ -65,6 +66,13 @@ def _pieces(points: np.ndarray, closed: bool, smoothing: float):
     return out
 
 
+def _turn(c, ts):
+    """Largest tangent-direction change [rad] within a segment (coefficients c, 8)."""
+    _, _, dx, dy, _, _ = _eval(c[:4], c[4:], ts)
+    ang = np.unwrap(np.arctan2(dy, dx))
+    return float(np.max(np.abs(ang - ang[0])))
+
+
 def _eval(ax, ay, t):
     x = ax[0] + t * (ax[1] + t * (ax[2] + t * ax[3]))
     y = ay[0] + t * (ay[1] + t * (ay[2] + t * ay[3]))
@@ -79,15 +87,23 @@ def fit_points(points: np.ndarray, closed: bool, smoothing: float = 0.0) -> Fit:
     """Spline through the points (periodic when closed), cut into short nearly straight cubics."""
     segs = []
     tt = np.linspace(0.0, 1.0, 65)
+    ts = np.linspace(0.0, 1.0, SAMPLES + 1)
     for ax, ay in _pieces(points, closed, smoothing):
         x, y, dx, dy, _, _ = _eval(ax, ay, tt)
         L = float(np.sum(np.hypot(np.diff(x), np.diff(y))))
-        ang = np.unwrap(np.arctan2(dy, dx))
-        turn = float(np.sum(np.abs(np.diff(ang))))
+        turn = float(np.sum(np.abs(np.diff(np.unwrap(np.arctan2(dy, dx))))))
         nsub = max(1, math.ceil(L / SEG_MAX_LEN), math.ceil(turn / SEG_MAX_TURN))
-        for q in range(nsub):
-            lo, w = q / nsub, 1.0 / nsub
-            segs.append(np.r_[_compose(ax, lo, w), _compose(ay, lo, w)])
+        while True:
+            sub = [np.r_[_compose(ax, q / nsub, 1.0 / nsub), _compose(ay, q / nsub, 1.0 / nsub)] for q in range(nsub)]
+            worst = max(_turn(c, ts) for c in sub)
+            if worst <= 1.5 * SEG_MAX_TURN:
+                break
+            if nsub >= 256:
+                x0, y0, *_ = _eval(ax, ay, 0.5)
+                raise PathError(f"the fitted curve has a kink or cusp near ({x0:.2f}, {y0:.2f}) m "
+                                "(it reverses direction); spread the points more evenly or use path.smoothing")
+            nsub *= 4
+        segs.extend(sub)
     coef = np.array(segs)
     M = len(coef)
     ts = np.linspace(0.0, 1.0, SAMPLES + 1)
@@ -102,8 +118,8 @@ def fit_points(points: np.ndarray, closed: bool, smoothing: float = 0.0) -> Fit:
     step = np.hypot(np.diff(X, axis=1), np.diff(Y, axis=1)).max(axis=1)
     sag = 1.1 * dev + np.abs(kap).max(axis=1) * step ** 2 / 4 + 1e-9 * (1.0 + L)
     ang = np.unwrap(np.arctan2(DY, DX), axis=1)
-    if np.any(np.abs(ang - ang[:, :1]).max(axis=1) > math.pi / 3):
-        raise ValueError("a fitted segment turns too much; spread the points more evenly")
+    if np.any(np.abs(ang - ang[:, :1]).max(axis=1) > math.pi / 2 * 0.99):
+        raise PathError("the fitted curve turns too sharply between samples; spread the points more evenly")
     chords = np.c_[ax0, ay0, ux, uy, L, sag]
     samples = np.c_[np.r_[X[:, :-1].ravel(), X[-1, -1]], np.r_[Y[:, :-1].ravel(), Y[-1, -1]]]
     kappa = np.r_[kap[:, :-1].ravel(), kap[-1, -1]]

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
+from scipy.spatial import cKDTree
 
 # Measured with the paper's gait and gains (Table I/II, N = 10, K_tran = 0.6, v = 0.05) on
 # circles h = signed distance of radius R, started on the path (README "Paths"):
@@ -23,7 +24,7 @@ FOLLOW_COEF = 0.6          # [m] steady offset d = FOLLOW_COEF * v / (K_tran * R
 KINK_RADIUS = 0.01        # [m] refuse: a kink or cusp, not a curve
 REPEAT_TOL = 1e-6         # [m] points closer than this (or 1e-4 x the median spacing) repeat
 MIN_LENGTH = 1e-2         # [m] a path shorter than this has zero length
-MAX_POINTS = 20000
+MAX_POINTS = 5000         # a mouse stroke should be thinned (or smoothed) before
 
 
 def steady_offset(radius: float, K_tran: float = 0.6, v: float = 0.05) -> float:
@@ -101,13 +102,11 @@ def _validate(points, closed, smoothing):
         k2 = (k + 1) % len(P)
         raise PathError(f"points {k} and {k2} are repeated ({seg[k]:.3g} m apart); "
                         f"remove one ({len(rep)} repeated pair(s) in all)")
-    if len(P) <= 4000:
-        D = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
-        D[np.triu_indices(len(P))] = np.inf
-        i, j = np.unravel_index(int(np.argmin(D)), D.shape)
-        if D[i, j] < tol:
-            raise PathError(f"point {i} repeats point {j}: the path returns to the same place, "
-                            "which an implicit h(p) = 0 cannot describe")
+    pairs = cKDTree(P).query_pairs(tol, output_type="ndarray")
+    if len(pairs):
+        i, j = sorted(int(v) for v in pairs[0])
+        raise PathError(f"point {j} repeats point {i}: the path returns to the same place, "
+                        "which an implicit h(p) = 0 cannot describe")
     if closed:
         sv = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
         if sv[1] <= 1e-9 * max(sv[0], 1e-300):
