@@ -329,3 +329,27 @@ def test_presets_are_smooth_enough_for_the_snake():
     assert rr.length == pytest.approx(2 * 3 + 2 * 2 + 2 * math.pi * 1.0, rel=2e-3)
     sc = s_curve(radius=2.0, turn=math.pi / 2, lead=2.0)
     assert sc.length == pytest.approx(4 + math.pi * 2, rel=2e-3)
+
+
+def test_hint_of_another_path_or_garbage_is_ignored():
+    """The loop may hand the kernel a hint written for another path (or corrupted): never an
+    out-of-range read, always the true closest point."""
+    a, b = PointsPath(BLOB, True), sine()
+    rev = a.reversed()
+    out, ref = np.zeros(6), np.zeros(6)
+    rng = np.random.default_rng(5)
+    for q in rng.uniform(-4, 4, (100, 2)):
+        for src in (a, b, rev):
+            hint = np.zeros(HINT_SIZE)
+            path_eval(KIND_SPLINE, src.data(), hint, q[0] + 0.01, q[1], out)
+            for dst in (a, b, rev):
+                if dst is src:
+                    continue
+                h2 = hint.copy()
+                path_eval(KIND_SPLINE, dst.data(), h2, q[0], q[1], out)
+                path_eval(KIND_SPLINE, dst.data(), np.zeros(HINT_SIZE), q[0], q[1], ref)
+                np.testing.assert_allclose(out, ref, atol=1e-12)
+        for garbage in (np.full(HINT_SIZE, np.nan), np.full(HINT_SIZE, 1e9), rng.normal(0, 100, HINT_SIZE)):
+            path_eval(KIND_SPLINE, a.data(), garbage, q[0], q[1], out)
+            path_eval(KIND_SPLINE, a.data(), np.zeros(HINT_SIZE), q[0], q[1], ref)
+            np.testing.assert_allclose(out, ref, atol=1e-12)

@@ -9,7 +9,8 @@ Data layout (float64), written by :class:`snakevhc.control.paths.spline.PointsPa
   inside the chord and dist(p, chord) -/+ sag bound its distance from p.
 Open paths continue beyond their ends along the end tangents (segment indices -1 and M).
 
-Hint (HINT_SIZE = 8, all zero = no knowledge): [0] valid, [1] segment, [2] parameter,
+Hint (HINT_SIZE = 8, all zero = no knowledge): [0] this path's signature (a hint written
+for other data, or out of range, is ignored), [1] segment, [2] parameter,
 [3:5] point p0 of the last global search, [5] its segment i0, [6] a lower bound at p0 of the
 distance to every segment outside the window |j - i0| <= w, [7] w. A local answer at p
 within the window is global if its distance + |p - p0| stays below [6] and no window
@@ -259,6 +260,30 @@ def _window_ok(data, M, closed, i, d, i0, w, px, py):
     return True
 
 
+@njit(cache=True, inline="always")
+def _signature(data):
+    """A nonzero number that tells this path's data from another's (a hint of another path is ignored)."""
+    o = HDR
+    return (1.0 + data[2] + 0.37 * data[o] + 0.91 * data[o + 4] + 0.53 * data[o + 1] + 0.29 * data[o + 5]
+            + 0.01 * data[1] + 0.5 * data[0])
+
+
+@njit(cache=True)
+def _hint_ok(hint, M, closed):
+    """Whether a hint's indices and numbers are in range for this path (else: a global search)."""
+    lo = 0 if closed else -1
+    hi = M - 1 if closed else M
+    for k in range(8):
+        if not math.isfinite(hint[k]):
+            return False
+    i = hint[1]
+    if not (lo <= i <= hi) or not (0 <= hint[5] <= M - 1) or not (1 <= hint[7] <= W_MAX):
+        return False
+    if 0 <= i <= M - 1 and not (0.0 <= hint[2] <= 1.0):
+        return False
+    return True
+
+
 @njit(cache=True)
 def spline_eval(data, hint, px, py, out):
     """Signed distance h to the curve (> 0 on the left of travel), n = grad h, Hess h.
@@ -268,11 +293,12 @@ def spline_eval(data, hint, px, py, out):
     """
     closed = data[0] != 0.0
     M = int(data[1])
+    sig = _signature(data)
     full = True
     i = 0
     t = 0.0
     d2 = 1e300
-    if hint[0] != 0.0:
+    if hint[0] == sig and _hint_ok(hint, M, closed):
         i, t, d2, ok = _local(data, M, closed, int(hint[1]), hint[2], px, py)
         if ok:
             i0 = int(hint[5])
@@ -291,7 +317,7 @@ def spline_eval(data, hint, px, py, out):
         hint[5] = min(max(i, 0), M - 1)
         hint[6] = thr
         hint[7] = w
-    hint[0] = 1.0
+    hint[0] = sig
     hint[1] = i
     hint[2] = t
     if i == -1 or i == M:
