@@ -18,6 +18,7 @@ BENCH_TARGETS = {
     "core": "snakevhc.app.bench",
     "zenoh": "snakevhc.app.zenoh_bench",
     "dashboard": "snakevhc.app.dashboard.bench",
+    "paths": "snakevhc.app.path_bench",
 }
 
 
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--duration", type=float, default=None, help="override the 600 s run length")
     rep.add_argument("--json", action="store_true")
 
-    bench = sub.add_parser("bench", help="benchmarks: core (default), zenoh, dashboard")
+    bench = sub.add_parser("bench", help="benchmarks: core (default), paths, zenoh, dashboard")
     bench.add_argument("target", nargs="?", default="core", choices=sorted(BENCH_TARGETS))
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (for smoke tests)")
