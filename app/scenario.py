@@ -23,7 +23,8 @@ class ScenarioError(ValueError):
 
 # ---- path builders: kind -> function(dict) -> Path. Drawn paths register here too.
 def _circle(d):
-    return Circle(radius=_num(d, "radius", 2.0), center=_pair(d, "center", (0.0, 0.0)))
+    return Circle(radius=_num(d, "radius", 2.0), center=_pair(d, "center", (0.0, 0.0)),
+                  direction=d.get("direction", 1))
 
 
 def _line(d):
@@ -32,13 +33,13 @@ def _line(d):
 
 def _ellipse(d):
     return Ellipse(a=_num(d, "a", 3.0), b=_num(d, "b", 2.0), center=_pair(d, "center", (0.0, 0.0)),
-                   angle=_num(d, "angle", 0.0))
+                   angle=_num(d, "angle", 0.0), direction=d.get("direction", 1))
 
 
 PATH_BUILDERS = {
-    "circle": (_circle, {"radius", "center"}),
+    "circle": (_circle, {"radius", "center", "direction"}),
     "line": (_line, {"point", "heading"}),
-    "ellipse": (_ellipse, {"a", "b", "center", "angle"}),
+    "ellipse": (_ellipse, {"a", "b", "center", "angle", "direction"}),
 }
 
 

@@ -6,9 +6,10 @@ from snakevhc.control.paths import HINT_SIZE, Circle, Ellipse, Line, path_eval
 
 PATHS = [Circle(radius=1.5, center=(0.3, -0.2)), Line(point=(1.0, 2.0), heading=0.7),
          Ellipse(a=3.0, b=2.0, center=(0.5, -1.0), angle=0.4)]
+PATHS += [p.reversed() for p in PATHS]
 
 
-@pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
+@pytest.mark.parametrize("path", PATHS, ids=lambda p: repr(p))
 def test_kernel_matches_eval_and_finite_differences(path):
     rng = np.random.default_rng(1)
     out = np.zeros(6)
@@ -26,7 +27,7 @@ def test_kernel_matches_eval_and_finite_differences(path):
             np.testing.assert_allclose((gp - gm) / (2 * eps), H[:, k], rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("path", PATHS, ids=lambda p: type(p).__name__)
+@pytest.mark.parametrize("path", PATHS, ids=lambda p: repr(p))
 def test_samples_lie_on_the_curve_in_the_direction_of_travel(path):
     S = path.sample(200)
     assert np.max(np.abs([path.eval(q)[0] for q in S])) < 1e-9
@@ -52,3 +53,14 @@ def test_bad_parameters():
         Circle(radius=-1)
     with pytest.raises(ValueError, match="path.b"):
         Ellipse(b=0)
+
+
+def test_reversed_circle_is_followed_counter_clockwise():
+    from snakevhc.app.loop import simulate
+    from snakevhc.app.scenario import load_scenario
+    res = simulate(load_scenario("paper-circle", ["path.direction=-1", "duration=150", "window_start=100"]))
+    assert res.ok and res.metrics.rms_dist < 0.05
+    px, py = res.column("px"), res.column("py")
+    ang = np.unwrap(np.arctan2(py, px))
+    w = res.column("t") > 100
+    assert ang[w][-1] - ang[w][0] > 0.5  # counter-clockwise

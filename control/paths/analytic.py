@@ -15,19 +15,26 @@ class Circle(Path):
 
     radius: float = 2.0
     center: tuple[float, float] = (0.0, 0.0)
+    direction: int = 1
     kind = KIND_CIRCLE
     h_units = "m^2"
 
     def __post_init__(self):
         if not (math.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"path.radius must be a finite number > 0, got {self.radius!r}")
+        _check_direction(self.direction)
 
     def data(self):
-        return np.array([self.center[0], self.center[1], self.radius], dtype=np.float64)
+        return np.array([self.center[0], self.center[1], self.radius, self.direction], dtype=np.float64)
 
     def eval(self, p):
         d = np.asarray(p, float) - np.asarray(self.center)
-        return float(d @ d - self.radius**2), 2.0 * d, 2.0 * np.eye(2)
+        s = self.direction
+        return float(s * (d @ d - self.radius**2)), s * 2.0 * d, s * 2.0 * np.eye(2)
+
+    def reversed(self) -> "Circle":
+        """The same circle travelled the other way (h changes sign; direction = -1 is counter-clockwise)."""
+        return Circle(self.radius, self.center, -self.direction)
 
     def distance(self, P):
         d = np.asarray(P, float) - np.asarray(self.center)
@@ -35,11 +42,14 @@ class Circle(Path):
 
     def sample(self, n=400):
         # direction of travel of (61): clockwise, mu_par = [[0,1],[-1,0]] grad h
-        s = -np.linspace(0.0, 2 * np.pi, n)
+        s = -self.direction * np.linspace(0.0, 2 * np.pi, n)
         return np.c_[self.center[0] + self.radius * np.cos(s), self.center[1] + self.radius * np.sin(s)]
 
     def to_dict(self):
-        return {"kind": "circle", "radius": self.radius, "center": list(self.center)}
+        d = {"kind": "circle", "radius": self.radius, "center": list(self.center)}
+        if self.direction != 1:
+            d["direction"] = self.direction
+        return d
 
 
 @dataclass(frozen=True)
@@ -74,6 +84,10 @@ class Line(Path):
     def distance(self, P):
         return np.abs((np.asarray(P, float) - np.asarray(self.point)) @ self.normal)
 
+    def reversed(self) -> "Line":
+        """The same line travelled the other way."""
+        return Line(self.point, (self.heading + 2 * math.pi) % (2 * math.pi) - math.pi)
+
     def sample(self, n=400, half_length=20.0):
         d = np.array([math.cos(self.heading), math.sin(self.heading)])
         s = np.linspace(-half_length, half_length, n)
@@ -91,6 +105,7 @@ class Ellipse(Path):
     b: float = 2.0
     center: tuple[float, float] = (0.0, 0.0)
     angle: float = 0.0
+    direction: int = 1
     kind = KIND_ELLIPSE
     h_units = "1"
 
@@ -99,10 +114,15 @@ class Ellipse(Path):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"path.{name} must be a finite number > 0, got {v!r}")
+        _check_direction(self.direction)
 
     def data(self):
         return np.array([self.center[0], self.center[1], self.a, self.b,
-                         math.cos(self.angle), math.sin(self.angle)], dtype=np.float64)
+                         math.cos(self.angle), math.sin(self.angle), self.direction], dtype=np.float64)
+
+    def reversed(self) -> "Ellipse":
+        """The same ellipse travelled the other way (h changes sign)."""
+        return Ellipse(self.a, self.b, self.center, self.angle, -self.direction)
 
     def eval(self, p):
         c, s = math.cos(self.angle), math.sin(self.angle)
@@ -110,7 +130,8 @@ class Ellipse(Path):
         q = R @ (np.asarray(p, float) - np.asarray(self.center))
         Dg = np.diag([2 / self.a**2, 2 / self.b**2])
         h = (q[0] / self.a) ** 2 + (q[1] / self.b) ** 2 - 1.0
-        return float(h), R.T @ (Dg @ q), R.T @ Dg @ R
+        s = self.direction
+        return float(s * h), s * (R.T @ (Dg @ q)), s * (R.T @ Dg @ R)
 
     def _points(self, t):
         c, s = math.cos(self.angle), math.sin(self.angle)
@@ -141,7 +162,15 @@ class Ellipse(Path):
         return out
 
     def sample(self, n=400):
-        return self._points(-np.linspace(0, 2 * np.pi, n))
+        return self._points(-self.direction * np.linspace(0, 2 * np.pi, n))
 
     def to_dict(self):
-        return {"kind": "ellipse", "a": self.a, "b": self.b, "center": list(self.center), "angle": self.angle}
+        d = {"kind": "ellipse", "a": self.a, "b": self.b, "center": list(self.center), "angle": self.angle}
+        if self.direction != 1:
+            d["direction"] = self.direction
+        return d
+
+
+def _check_direction(d):
+    if d not in (1, -1) or isinstance(d, bool):
+        raise ValueError(f"path.direction must be 1 or -1, got {d!r}")

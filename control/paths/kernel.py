@@ -19,14 +19,15 @@ def path_eval(kind, data, hint, px, py, out):
     beyond the end of an open path.
     """
     if kind == KIND_CIRCLE:
+        sg = data[3]  # +1: h = |p - c|^2 - R^2 (the paper's, clockwise travel); -1: reversed
         dx = px - data[0]
         dy = py - data[1]
-        out[0] = dx * dx + dy * dy - data[2] * data[2]
-        out[1] = 2.0 * dx
-        out[2] = 2.0 * dy
-        out[3] = 2.0
+        out[0] = sg * (dx * dx + dy * dy - data[2] * data[2])
+        out[1] = sg * 2.0 * dx
+        out[2] = sg * 2.0 * dy
+        out[3] = sg * 2.0
         out[4] = 0.0
-        out[5] = 2.0
+        out[5] = sg * 2.0
         return 0
     if kind == KIND_LINE:
         out[0] = data[2] * (px - data[0]) + data[3] * (py - data[1])
@@ -45,14 +46,15 @@ def path_eval(kind, data, hint, px, py, out):
         qy = -s * dx + c * dy
         ia = 1.0 / (data[2] * data[2])
         ib = 1.0 / (data[3] * data[3])
-        out[0] = qx * qx * ia + qy * qy * ib - 1.0
-        gx = 2.0 * qx * ia
-        gy = 2.0 * qy * ib
+        sg = data[6]  # +1 or -1 (reversed travel)
+        out[0] = sg * (qx * qx * ia + qy * qy * ib - 1.0)
+        gx = sg * 2.0 * qx * ia
+        gy = sg * 2.0 * qy * ib
         out[1] = c * gx - s * gy
         out[2] = s * gx + c * gy
-        out[3] = 2.0 * (c * c * ia + s * s * ib)
-        out[4] = 2.0 * c * s * (ia - ib)
-        out[5] = 2.0 * (s * s * ia + c * c * ib)
+        out[3] = sg * 2.0 * (c * c * ia + s * s * ib)
+        out[4] = sg * 2.0 * c * s * (ia - ib)
+        out[5] = sg * 2.0 * (s * s * ia + c * c * ib)
         return 0
     if kind == KIND_SPLINE:
         return _spline_eval(data, hint, px, py, out)
