@@ -10,7 +10,7 @@ import tempfile
 import time
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.app.loop import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
@@ -24,7 +24,7 @@ from snakevhc.sim.sensors import reconstruct_np, measure_np
 NS = (4, 10, 20, 50)
 
 
-@njit(cache=True)
+@njit()
 def _controller_loop(cp, th, thd, p, pd, cs0, kind, pdata, hint, T, u, tele, ws, reps):
     cs = cs0.copy()
     for _ in range(reps):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.control.layout import (
     CS_LAM, CS_LAMDOT, CS_PHI0, CS_PHI0DOT, T_END, T_SAT, T_SHAPE, T_THERR, T_THREF, T_ULAM, T_UPHI0,
@@ -52,7 +52,7 @@ def engine_buffers(N: int) -> dict:
     )
 
 
-@njit(cache=True)
+@njit()
 def run_periods(rp, x, ctrl_kind, cp, pp, cs, kind, pdata, hint, hint_true, T, n_sub, k0, n,
                 noise, limits, rec, ws_plant, ws_ctrl, y, th, thd, p, pd, u, ua, tele, hv):
     """Run n control periods from period index k0; returns (status, periods done).

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.control.layout import (
     PD_ALPHA, PD_DELTA, PD_DELTA_LA, PD_KD, PD_KP, PD_KTH, PD_N, PD_OMEGA, PD_UMAX, T_END, T_H,
@@ -14,7 +14,7 @@ from snakevhc.control.stage3_guidance import wrap_angle
 from snakevhc.sim.kernels import saturate
 
 
-@njit(cache=True)
+@njit()
 def pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv):
     """u_i = k_p (phi_ref,i - phi_i) - k_d phi_i_dot (64), phi_ref of (65), phi0 of (66)-(67).
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from snakevhc.sim.jit import njit
 
 
-@njit(cache=True)
+@njit()
 def link_torques(m, l, J, c, s, thdd, thd, fx, fy, pddx, pddy, tau, ax, ay):
     """tau = M theta_ddot + W theta_dot^2 - l SC^T f_R by Newton-Euler recursion (3a)."""
     N = c.shape[0]
@@ -45,13 +45,13 @@ def link_torques(m, l, J, c, s, thdd, thd, fx, fy, pddx, pddy, tau, ax, ay):
         hym = hy
 
 
-@njit(cache=True)
+@njit()
 def mass_times_e(m, l, J, c, s, out, zeros, ones, ax, ay):
     """M_theta e (so that e^T M e and e^T M H b follow by dot products)."""
     link_torques(m, l, J, c, s, ones, zeros, zeros, zeros, 0.0, 0.0, out, ax, ay)
 
 
-@njit(cache=True)
+@njit()
 def joint_torques(m, l, J, c, s, thd, fx, fy, a, Me, u, w, tau, ax, ay):
     """u of (57) given the prescribed joint accelerations a = D theta_ddot and Me = M_theta e."""
     N = c.shape[0]
@@ -80,7 +80,7 @@ def joint_torques(m, l, J, c, s, thd, fx, fy, a, Me, u, w, tau, ax, ay):
     return thNdd
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def gait_terms(alpha, delta, lam, i):
     """Phi_i, Phi_i', Phi_i'' of (10) at lam (0-based joint index i)."""
     arg = lam + i * delta

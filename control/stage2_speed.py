@@ -1,12 +1,12 @@
 """Stage 2B, speed: Psi_4..Psi_7 (17d)-(17g), f_2 of (31a)/(32a), and u_lam (33)/(60)."""
 from __future__ import annotations
 
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.sim.kernels import relative_link_velocities, viscous_force
 
 
-@njit(cache=True)
+@njit()
 def psi_times(l, ct, cn, c, s, w, vx, vy):
     """(l / N m) E^T Q_theta SC_theta w without the 1/(N m): the summed friction of rates w."""
     relative_link_velocities(l, c, s, w, vx, vy)
@@ -19,7 +19,7 @@ def psi_times(l, ct, cn, c, s, w, vx, vy):
     return fx, fy
 
 
-@njit(cache=True)
+@njit()
 def psi4_times(ct, cn, c, s, pdx, pdy):
     """(1 / N m)^-1 Psi_4 p_dot = E^T Q_theta E p_dot: summed friction of a pure translation."""
     fx = 0.0
@@ -31,7 +31,7 @@ def psi4_times(ct, cn, c, s, pdx, pdy):
     return fx, fy
 
 
-@njit(cache=True)
+@njit()
 def u_lambda(K_z, K_lam, lam_dot, dvt, f2, g6, dvref_pdot):
     """(60): -K_z (lam_dot + K_lam dv_t) - K_lam [f_2 + u^T Psi_6 lam_dot - (dv_ref)_p p_dot]."""
     return -K_z * (lam_dot + K_lam * dvt) - K_lam * (f2 + g6 * lam_dot - dvref_pdot)

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.control.layout import CP_HHI, CP_HLO, CP_KTRAN, CP_RULE, CP_V, CP_VFAR
 
 
-@njit(cache=True)
+@njit()
 def guidance(cp, hv, pdx, pdy):
     """theta_ref (62), v_ref (63 with section IX's rule), and their rates along p_dot.
 
@@ -70,7 +70,7 @@ def guidance(cp, hv, pdx, pdy):
     return theta_ref, v_ref, dth_x * pdx + dth_y * pdy, dv_x * pdx + dv_y * pdy, mu1, mu2
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def wrap_angle(a):
     """a wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.control.layout import (
     CP_ALPHA, CP_AW, CP_CN, CP_CT, CP_DELTA, CP_EPS, CP_J, CP_K1, CP_K2, CP_KD, CP_KLAM, CP_KN,
@@ -25,7 +25,7 @@ def controller_workspace(N: int) -> np.ndarray:
     return np.zeros(24 * N + 16)
 
 
-@njit(cache=True)
+@njit()
 def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
     """One control period of (57)-(63) from reconstructed measurements.
 
@@ -166,7 +166,7 @@ def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
     tele[T_END] = 1.0 if end == 1 else 0.0
 
 
-@njit(cache=True)
+@njit()
 def _friction_belief(l, ct, cn, c, s, thd, pdx, pdy, fx, fy, vx, vy):
     """Viscous friction (5)-(6) with the controller's coefficients."""
     relative_link_velocities(l, c, s, thd, vx, vy)

@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 RP_N, RP_M, RP_L, RP_J, RP_FK, RP_CT, RP_CN, RP_MUT, RP_MUN, RP_G, RP_VEPS, RP_UMAX = range(12)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def relative_link_velocities(l, c, s, w, vx, vy):
     """Link-centre velocities for angular rates w and zero CM velocity (l SC_theta w)."""
     N = c.shape[0]
@@ -40,7 +40,7 @@ def relative_link_velocities(l, c, s, w, vx, vy):
         vy[i] -= my
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def viscous_force(ct, cn, c, s, vx, vy):
     """Anisotropic viscous friction on one link, eq. (6)."""
     vt = c * vx + s * vy
@@ -50,7 +50,7 @@ def viscous_force(ct, cn, c, s, vx, vy):
     return c * ft - s * fn, s * ft + c * fn
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def coulomb_force(w_mu_t, w_mu_n, v_eps, c, s, vx, vy):
     """Anisotropic Coulomb friction on one link, sgn regularised as v / sqrt(v^2 + v_eps^2)."""
     vt = c * vx + s * vy
@@ -60,7 +60,7 @@ def coulomb_force(w_mu_t, w_mu_n, v_eps, c, s, vx, vy):
     return c * ft - s * fn, s * ft + c * fn
 
 
-@njit(cache=True)
+@njit()
 def link_friction(rp, c, s, theta_dot, pdx, pdy, fx, fy, vx, vy):
     """Friction forces f_R on every link (5); link velocities are left in vx, vy."""
     N = c.shape[0]
@@ -78,7 +78,7 @@ def link_friction(rp, c, s, theta_dot, pdx, pdy, fx, fy, vx, vy):
             fx[i], fy[i] = coulomb_force(w * rp[RP_MUT], w * rp[RP_MUN], rp[RP_VEPS], c[i], s[i], vx[i], vy[i])
 
 
-@njit(cache=True)
+@njit()
 def accelerations(rp, x, u, dx, ws):
     """Write dx/dt of x = [theta, p, theta_dot, p_dot] under joint torques u into dx.
 
@@ -200,7 +200,7 @@ def accelerations(rp, x, u, dx, ws):
     dx[2 * N + 3] = sfy / (N * m)
 
 
-@njit(cache=True)
+@njit()
 def rk4_period(rp, x, u, T, n_sub, ws):
     """Advance x in place over one control period T with u held, n_sub RK4 steps."""
     n = x.shape[0]
@@ -231,7 +231,7 @@ def workspace(N: int) -> np.ndarray:
     return np.zeros(20 * N + 5 * (2 * N + 4) + 16)
 
 
-@njit(cache=True)
+@njit()
 def saturate(u, u_max, out):
     """Clip every joint torque to [-u_max, u_max]; returns True if any was clipped."""
     hit = False

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 
 def measurement_size(N: int) -> int:
@@ -20,7 +20,7 @@ def measurement_size(N: int) -> int:
     return 2 * N + 4
 
 
-@njit(cache=True)
+@njit()
 def measure(N, l, x, n_theta, n_p, y):
     """Sensor readings y of the plant state x with configuration-space noise (n_theta, n_p)."""
     # perturbed configuration
@@ -48,7 +48,7 @@ def measure(N, l, x, n_theta, n_p, y):
     y[2 * N + 3] = x[2 * N + 3] + sdy
 
 
-@njit(cache=True)
+@njit()
 def reconstruct(N, l, y, th, thd, p, pd):
     """Remark 9.3: theta = H phi + e theta_N, p = (x_N, y_N) - (l/N) [e^T H A cos; e^T H A sin](theta), and rates."""
     th[N - 1] = y[N - 1]

@@ -28,3 +28,20 @@ def test_namespace_imports():
 def test_builtin_scenarios_ship():
     from snakevhc.app.scenario import builtin_names
     assert {"paper-circle", "paper-line", "paper-line-pd"} <= set(builtin_names())
+
+
+def test_jit_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch):
+    """A change in any kernel source (not only the caller's file) must select a fresh numba cache."""
+    import shutil
+
+    from snakevhc.sim import jit
+    for d in ("sim", "control"):
+        shutil.copytree(ROOT / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "app").mkdir()
+    shutil.copy(ROOT / "app" / "engine.py", tmp_path / "app" / "engine.py")
+    monkeypatch.setattr(jit, "_HERE", tmp_path / "sim")
+    k0 = jit._source_key()
+    assert jit._source_key() == k0
+    f = tmp_path / "control" / "paths" / "kernel.py"
+    f.write_text(f.read_text() + "\n# changed\n")
+    assert jit._source_key() != k0

@@ -1,7 +1,7 @@
 """Compiled evaluation of h, its gradient and Hessian for every path kind."""
 from __future__ import annotations
 
-from numba import njit
+from snakevhc.sim.jit import njit
 
 from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, KIND_SPLINE
 from snakevhc.control.paths.spline_kernel import spline_eval
@@ -10,7 +10,7 @@ from snakevhc.control.paths.spline_kernel import spline_eval
 HINT_SIZE = 8
 
 
-@njit(cache=True)
+@njit()
 def path_eval(kind, data, hint, px, py, out):
     """Write h, dh/dx, dh/dy, h_xx, h_xy, h_yy at p = (px, py) into out[0:6].
 
@@ -62,7 +62,7 @@ def path_eval(kind, data, hint, px, py, out):
     return -1
 
 
-@njit(cache=True)
+@njit()
 def _spline_eval(data, hint, px, py, out):
     """Signed distance to a drawn (piecewise-cubic) path; see spline_kernel."""
     return spline_eval(data, hint, px, py, out)

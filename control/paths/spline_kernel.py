@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 
 HDR = 16
 NEWTON_IT = 12
@@ -31,7 +31,7 @@ W_MARGIN_REL = 0.05  # ... plus this fraction of the distance
 W_MAX = 64           # segments each side at most
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _seg(data, j, t):
     """Point, first and second derivative of segment j at t."""
     o = HDR + 8 * j
@@ -44,7 +44,7 @@ def _seg(data, j, t):
     return x, y, dx, dy, ddx, ddy
 
 
-@njit(cache=True)
+@njit()
 def _refine(data, j, px, py, t):
     """Closest point of segment j to p by safeguarded Newton from t: (t, d^2, slope at t)."""
     for _ in range(NEWTON_IT):
@@ -76,7 +76,7 @@ def _refine(data, j, px, py, t):
     return t, ex * ex + ey * ey, ex * dx + ey * dy
 
 
-@njit(cache=True)
+@njit()
 def _ray(data, which, px, py):
     """Closest point on the start (which = 0) or end (1) continuation: (s, d^2), s along the ray."""
     o = 4 if which == 0 else 8
@@ -94,7 +94,7 @@ def _ray(data, which, px, py):
     return s, ex * ex + ey * ey
 
 
-@njit(cache=True)
+@njit()
 def _seg_global(data, j, px, py):
     """Closest point of segment j from a coarse scan and Newton: (t, d^2)."""
     best = 1e300
@@ -112,7 +112,7 @@ def _seg_global(data, j, px, py):
     return t, d2
 
 
-@njit(cache=True)
+@njit()
 def _local(data, M, closed, i, t, px, py):
     """Walk from (segment i, t) to a local minimum of the distance: (i, t, d^2, converged)."""
     d2 = 1e300
@@ -150,7 +150,7 @@ def _local(data, M, closed, i, t, px, py):
     return i, t, d2, False
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _cdist(i, j, M, closed):
     """Index distance between segments i and j (cyclic when closed)."""
     dj = abs(j - i)
@@ -159,7 +159,7 @@ def _cdist(i, j, M, closed):
     return dj
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _chord(data, ob, j, px, py):
     """Distance from p to segment j's chord, and the segment's sag bound."""
     o = ob + 6 * j
@@ -173,7 +173,7 @@ def _chord(data, ob, j, px, py):
     return math.hypot(vx - s * data[o + 2], vy - s * data[o + 3]), data[o + 5]
 
 
-@njit(cache=True)
+@njit()
 def _global(data, M, closed, px, py, bi, bt, bd2):
     """Exact closest point over all segments (and rays), pruned by the chord bounds.
 
@@ -233,7 +233,7 @@ def _global(data, M, closed, px, py, bi, bt, bd2):
     return bi, bt, bd2, thr, w
 
 
-@njit(cache=True)
+@njit()
 def _window_ok(data, M, closed, i, d, i0, w, px, py):
     """No segment of the window around i0, other than i and its neighbours, may be closer than d."""
     ob = HDR + 8 * M
@@ -260,7 +260,7 @@ def _window_ok(data, M, closed, i, d, i0, w, px, py):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _signature(data):
     """A nonzero number that tells this path's data from another's (a hint of another path is ignored)."""
     o = HDR
@@ -268,7 +268,7 @@ def _signature(data):
             + 0.01 * data[1] + 0.5 * data[0])
 
 
-@njit(cache=True)
+@njit()
 def _hint_ok(hint, M, closed):
     """Whether a hint's indices and numbers are in range for this path (else: a global search)."""
     lo = 0 if closed else -1
@@ -284,7 +284,7 @@ def _hint_ok(hint, M, closed):
     return True
 
 
-@njit(cache=True)
+@njit()
 def spline_eval(data, hint, px, py, out):
     """Signed distance h to the curve (> 0 on the left of travel), n = grad h, Hess h.
 
@@ -354,7 +354,7 @@ def spline_eval(data, hint, px, py, out):
     return 0
 
 
-@njit(cache=True)
+@njit()
 def spline_distance(data, P, out):
     """Unsigned distance from every row of P to the curve, warm-starting along the rows."""
     hint = np.zeros(8)
@@ -364,7 +364,7 @@ def spline_distance(data, P, out):
         out[k] = abs(v[0])
 
 
-@njit(cache=True)
+@njit()
 def spline_eval_many(data, P, out):
     """h, grad h, Hess h (rows of 6) and the end flag at every row of P, warm-starting."""
     hint = np.zeros(8)
@@ -374,7 +374,7 @@ def spline_eval_many(data, P, out):
     return ends
 
 
-@njit(cache=True)
+@njit()
 def spline_locate(data, P, seg, par):
     """Segment index and parameter of the closest point for every row of P (warm-started)."""
     hint = np.zeros(8)

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from snakevhc.sim.jit import njit
 from scipy.spatial import cKDTree
 
 # Measured with the paper's gait and gains (Table I/II, N = 10, K_tran = 0.6, v = 0.05) on
@@ -140,7 +140,7 @@ def _validate(points, closed, smoothing):
     return PathReport(not reasons, reasons, warnings, rmin, fit.length, P, fit)
 
 
-@njit(cache=True)
+@njit()
 def _seg_cross(ax, ay, bx, by, cx, cy, dx, dy):
     """Intersection parameter (s on ab, u on cd) of two segments, or (-1, -1)."""
     rx = bx - ax
@@ -155,7 +155,7 @@ def _seg_cross(ax, ay, bx, by, cx, cy, dx, dy):
     return s, u
 
 
-@njit(cache=True)
+@njit()
 def _crossing(S, closed):
     """Index of the first segment of polyline S that crosses a non-adjacent one, or -1."""
     K = S.shape[0] - 1
@@ -187,7 +187,7 @@ def crossing(samples: np.ndarray, closed: bool):
     return None if i < 0 else samples[i]
 
 
-@njit(cache=True)
+@njit()
 def _ray_crossing(S, ox, oy, tx, ty, skip_lo, skip_hi):
     K = S.shape[0] - 1
     far = 1e6
