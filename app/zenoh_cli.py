@@ -84,6 +84,10 @@ def cmd_controller(args) -> int:
     except ValueError as exc:
         print(f"snakevhc: error: {exc}", file=sys.stderr)
         return 2
+    if not args.quiet:
+        cfg = zsession.session_config_from_args(args)
+        print(f"controller[{args.robot}]: connecting ({cfg['mode']}) to "
+              f"{', '.join(cfg['connect'] or []) or '(config file)'}", file=sys.stderr, flush=True)
     s = _open(args)
     if s is None:
         return 2

@@ -64,6 +64,7 @@ class LinkStats:
     bad: int = 0           # undecodable / wrong size / version / non-finite
     duplicate: int = 0
     stale: int = 0
+    foreign: int = 0       # commands of a second controller run while the first is alive
     missed: int = 0        # deadlines missed
     periods: int = 0
     watchdog_trips: int = 0
@@ -80,6 +81,7 @@ class LinkStats:
         lat = self.lat[:min(self.n_lat, LAT_RING)]
         pct = (np.percentile(lat, [50, 99, 99.9]) * 1e3).tolist() if len(lat) else [math.nan] * 3
         return dict(periods=self.periods, bad=self.bad, duplicate=self.duplicate, stale=self.stale,
+                    foreign=self.foreign,
                     missed=self.missed, miss_share=self.missed / self.periods if self.periods else 0.0,
                     watchdog_trips=self.watchdog_trips, lost_links=self.lost_links, latency_samples=len(lat),
                     latency_ms_p50=pct[0], latency_ms_p99=pct[1], latency_ms_p999=pct[2],
@@ -142,6 +144,9 @@ class PlantNode(_Node):
                  retransmit=0.02, quiet=False, report_every=5.0):
         super().__init__(session, robot)
         self.sc = scenario
+        warm = Plant(scenario)  # load the compiled kernels before the clock starts
+        warm.apply(np.zeros(scenario.robot.N - 1))
+        warm.measure()
         self.plant = Plant(scenario)
         self.N = scenario.robot.N
         self.lockstep = bool(lockstep)
@@ -163,6 +168,8 @@ class PlantNode(_Node):
         self.pending = []       # events for the loop: ("reset", sc) / ("step",) / ("noise", dict)
         self.cmd_epoch = None
         self.cmd_seq = -1
+        self.last_cmd_arrival = -math.inf
+        self.latest_epoch = None
         self.latest = None      # (u, state_seq, arrival perf_counter)
         self.pub_time = np.zeros(4096)
         self.wd_tripped = False
@@ -253,20 +260,27 @@ class PlantNode(_Node):
             if self.stats.bad <= 5 or self.stats.bad % 1000 == 0:
                 self.say(f"dropped bad cmd ({self.stats.bad} so far): {exc}")
             return None
+        if c.state_seq > self.seq or c.state_seq + max(2, int(self.watchdog / self.sc.control_period)) < self.seq:
+            self.stats.stale += 1  # answers a state we never sent, or one too old
+            return None
         if c.epoch != self.cmd_epoch:
+            if self.cmd_epoch is not None and arrival - self.last_cmd_arrival < self.watchdog:
+                self.stats.foreign += 1  # a second controller while the first one is alive: refused
+                if self.stats.foreign <= 5 or self.stats.foreign % 1000 == 0:
+                    self.say(f"refused cmd of another controller run ({self.stats.foreign} so far)")
+                return None
             if self.cmd_epoch is not None:
                 self.say("new controller run (epoch changed)")
             self.cmd_epoch, self.cmd_seq = c.epoch, -1
         if c.seq <= self.cmd_seq:
             self.stats.duplicate += 1
             return None
-        if c.state_seq > self.seq or c.state_seq + max(2, int(self.watchdog / self.sc.control_period)) < self.seq:
-            self.stats.stale += 1
-            return None
-        if self.latest is not None and c.state_seq < self.latest[1]:
+        if self.latest is not None and c.state_seq < self.latest[1] and c.epoch == self.latest_epoch:
             self.stats.stale += 1
             return None
         self.cmd_seq = c.seq
+        self.last_cmd_arrival = arrival
+        self.latest_epoch = c.epoch
         if c.state_seq == self.seq:
             self.stats.add_latency(arrival - self.pub_time[c.state_seq % 4096])
         if self.wd_tripped:
@@ -279,7 +293,8 @@ class PlantNode(_Node):
         ua = self.plant.apply(np.zeros(self.N - 1) if zero else u)
         self.saturated = (not zero) and bool(np.any(np.abs(u) > self.sc.robot.u_max))
         self.stats.periods += 1
-        self.rows.append((time.time(), self.plant.t, self.seq, self.flags(), float(np.linalg.norm(ua)), ua))
+        self.rows.append((time.time(), self.plant.t, self.seq, self.flags(), float(np.linalg.norm(ua)), ua,
+                          0 if zero else (self.latest_epoch or 0)))
         return ua
 
     def _handle_pending(self):
@@ -374,10 +389,14 @@ class PlantNode(_Node):
         T = self.sc.control_period
         rx = threading.Thread(target=self._rx_loop, daemon=True)
         rx.start()
-        t0 = time.perf_counter() + 0.01
-        k = 0
-        last_report = time.perf_counter()
         self.publish_state()
+        self.say("waiting for the first command (robot time starts with it)")
+        while not self.stop.is_set() and self.latest is None:
+            self.stop.wait(self.retransmit)
+            self.publish_state(resend=True)
+        t0 = time.perf_counter()
+        k = 0
+        last_report = t0
         while not self.stop.is_set() and not self.done():
             k += 1
             target = t0 + k * T
@@ -436,6 +455,7 @@ class PlantNode(_Node):
                  seq=np.array([r[2] for r in rows], np.int64), flags=np.array([r[3] for r in rows], np.int64),
                  u_norm=np.array([r[4] for r in rows]),
                  u=np.array([r[5] for r in rows]).reshape(n, self.N - 1), x=self.plant.x,
+                 cmd_epoch=np.array([r[6] for r in rows], np.int64),
                  latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
                  stats=json.dumps(self.stats.summary()))
 
@@ -507,6 +527,8 @@ class ControllerNode(_Node):
         self.sc = scenario
         self.N = scenario.robot.N
         self.ctrl = Controller(scenario)
+        warm = Controller(scenario)  # load the compiled kernels before the first state arrives
+        warm.step(Plant(scenario).measure(), 0.0)
         self.stale = float(stale)
         self.telemetry_every = max(1, int(telemetry_every))
         self.rate_filter = rate_filter or RateFilter(n_angles=self.N)
@@ -583,27 +605,38 @@ class ControllerNode(_Node):
         while not self.stop.is_set():
             sample = recv()
             t_rx = time.perf_counter()
+            m = self.parse_state(sample)
             nxt = try_recv()
-            while nxt is not None:  # keep only the newest state
-                self.stats.stale += 1
-                sample, nxt = nxt, try_recv()
-            self.handle_state(sample, t_rx)
+            while nxt is not None:  # keep only the newest valid state; every one is checked
+                m2 = self.parse_state(nxt)
+                if m2 is not None:
+                    if m is not None:
+                        self.stats.stale += 1
+                    m = m2
+                nxt = try_recv()
+            if m is not None:
+                self.handle_state(m, t_rx)
             if self.report_every and t_rx - last_report > self.report_every:
                 last_report = t_rx
                 s = self.stats.summary()
                 self.say(f"compute p50 {s['latency_ms_p50']:.3f} ms p99 {s['latency_ms_p99']:.3f} ms, "
                          f"lost {s['missed']}, bad {s['bad']}, dup {s['duplicate']}, stale {s['stale']}")
 
-    def handle_state(self, sample, t_rx):
+    def parse_state(self, sample):
+        """The decoded state, or None (dropped and counted) if it is malformed."""
         try:
             m = wire.decode_state(sample.payload.to_bytes())
             if len(m.phi) != self.N - 1:
                 raise wire.WireError(f"state has {len(m.phi)} joints, controller expects {self.N - 1}")
+            return m
         except wire.WireError as exc:
             self.stats.bad += 1
             if self.stats.bad <= 5 or self.stats.bad % 1000 == 0:
                 self.say(f"dropped bad state ({self.stats.bad} so far): {exc}")
-            return
+            return None
+
+    def handle_state(self, m, t_rx):
+        """Answer a valid state with a command (once per state sequence number)."""
         if m.epoch != self.state_epoch:
             if self.state_epoch is not None:
                 self.say("new robot run (epoch changed): controller state reset")

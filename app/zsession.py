@@ -1,7 +1,7 @@
 """Zenoh sessions with safe defaults: loopback only, scouting off, explicit endpoints.
 
 Convention: the robot side (plant node) and the router *listen*, everything else
-*connects*, by default on DEFAULT_ENDPOINT (tcp/127.0.0.1:7447). ``--listen`` and
+*connects*, by default on DEFAULT_ENDPOINT (tcp/127.0.0.1:7447); see ROLE_MODES. ``--listen`` and
 ``--connect`` (repeatable) replace these defaults; ``--zenoh-config FILE`` loads a full
 zenoh JSON5 config first (its endpoints are kept unless --listen/--connect are given),
 and scouting is always forced off unless the file turns it on explicitly.
@@ -24,6 +24,15 @@ ROLE_DEFAULTS = {
     "controller": ([], [DEFAULT_ENDPOINT]),
     "client": ([], [DEFAULT_ENDPOINT]),
 }
+
+
+# Default session modes. Zenoh routers do not forward between two *peers* connected to them
+# (with gossip off), so at most one side of any pair may be a peer: a plant that listens is a
+# router (it forwards between the controller and observers such as the dashboard), a plant
+# that connects and the controller are clients (they wait for the other end and reconnect),
+# anything else (dashboards, tools) is a peer, which never blocks when nothing listens yet.
+ROLE_MODES = {"plant": "router", "router": "router", "controller": "client", "client": "peer"}
+CLIENT_WAIT = {"connect/timeout_ms": -1, "connect/exit_on_failure": False}
 
 
 class SessionError(RuntimeError):
@@ -110,8 +119,9 @@ def add_session_args(parser, role: str = "client") -> None:
     g.add_argument("--zenoh-config", metavar="FILE", default=None,
                    help="zenoh JSON5 config file (TLS, auth, access control, ...); scouting stays off unless it enables it")
     if role != "router":
-        g.add_argument("--mode", choices=["peer", "client"], default=None,
-                       help="zenoh session mode (default: the config file's, else peer)")
+        g.add_argument("--mode", choices=["peer", "client", "router"], default=None,
+                       help="zenoh session mode (default: the config file's, else router for a plant that "
+                            "listens, peer otherwise)")
     g.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate that signs the peer's TLS certificate")
     g.add_argument("--tls-cert", metavar="PEM", help="own TLS certificate (listening side, or mTLS client)")
     g.add_argument("--tls-key", metavar="PEM", help="private key of --tls-cert")
@@ -124,6 +134,13 @@ def session_config_from_args(args) -> dict:
     role = getattr(args, "_zenoh_role", "client")
     mode = "router" if role == "router" else getattr(args, "mode", None)
     listen, connect = args.listen, args.connect
+    if mode is None and not args.zenoh_config:
+        mode = ROLE_MODES.get(role, "peer")
+        if role == "plant" and connect:
+            mode = "client"
+    extra = {}
+    if mode == "client" and not args.zenoh_config:
+        extra = dict(CLIENT_WAIT)
     if listen is None and connect is None and not args.zenoh_config:
         listen, connect = ROLE_DEFAULTS.get(role, ROLE_DEFAULTS["client"])
     tls = None
@@ -138,7 +155,7 @@ def session_config_from_args(args) -> dict:
     if user is not None and password is None:
         raise SessionError(f"--user needs the password in the environment variable {PASSWORD_ENV}")
     return dict(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config, tls=tls,
-                user=user, password=password)
+                user=user, password=password, extra=extra)
 
 
 def session_from_args(args) -> zenoh.Session:
