@@ -147,11 +147,14 @@ class Dashboard:
         s, gui = self.server, self.server.gui
         gui.configure_theme(show_share_button=False, control_width="large", dark_mode=False)
         s.scene.set_up_direction("+z")
+        # a flat top-down view needs no shadows or environment map (software WebGL renders 2-3x faster)
+        s.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        s.scene.configure_environment_map(hdri=None)
         s.initial_camera.position = (0.0, -1e-3, 7.5)
         s.initial_camera.look_at = (0.0, 0.0, 0.0)
         s.initial_camera.up = (0.0, 0.0, 1.0)
         s.scene.add_grid("/ground", width=24.0, height=24.0, plane="xy", cell_size=0.5, section_size=2.0,
-                         position=(0.0, 0.0, -0.02))
+                         position=(0.0, 0.0, -0.02), shadow_opacity=0.0)
         self.path_h = None
         self.preview_h = None
         self.drawn_h = None
@@ -640,7 +643,8 @@ class Dashboard:
         col = np.tile(np.array([[70, 170, 90]], np.uint8), (N, 1))
         col[-1] = (220, 50, 50)  # the head (link N)
         self.links_h = s.add_batched_meshes_simple("/snake/links", v, f, np.tile([[1.0, 0, 0, 0]], (N, 1)),
-                                                   np.zeros((N, 3)), batched_colors=col, lod="off")
+                                                   np.zeros((N, 3)), batched_colors=col, lod="off",
+                                                   cast_shadow=False, receive_shadow=False, material="toon3")
         self.joints_h = s.add_point_cloud("/snake/joints", np.zeros((max(N - 1, 1), 3), np.float32), (20, 20, 20),
                                           point_size=0.025, point_shape="circle")
         self._n_links = N
