@@ -162,6 +162,14 @@ def test_page_loads_and_the_snake_moves(served, page):
     page.wait_for_timeout(1000)
     assert _status_time(page) > s0  # and the page shows it
     page.screenshot(path=str(artifacts() / "dashboard-running.png"))
+    page.get_by_role("tab", name="Analysis").click()
+    _wait_text(page, re.compile("All loops stable"))
+    page.screenshot(path=str(artifacts() / "dashboard-analysis.png"))
+    page.get_by_role("tab", name="Robot").click()
+    _wait_text(page, re.compile("plant alive: yes · controller alive: yes"))
+    page.get_by_role("tab", name="Plots").click()
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(artifacts() / "dashboard-plots.png"))
 
 
 def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):

@@ -2,7 +2,7 @@
 
 Everything it shows comes from an :class:`Observer` (Zenoh); everything it changes goes
 out as a params request or an event. Callbacks only validate and send; one render thread
-pushes the scene at <= 30 Hz and the plots at a few Hz inside ``server.atomic()``.
+pushes the scene at <= 50 Hz and the plots at a few Hz inside ``server.atomic()``.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from snakevhc.app.params_service import SETTABLE
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.state import link_positions
 
-SCENE_HZ = 30.0
+SCENE_HZ = 50.0
 PLOT_HZ = 4.0
 TRAIL_MAX = 4000
 INF_WIRE = 1e300
