@@ -227,6 +227,36 @@ def decode_state(buf) -> StateMsg:
                     rates=rates, flags=flags, epoch=epoch)
 
 
+def encode_state_y(seq: int, t: float, N: int, y, flags: int = 0, with_rates: bool = True, epoch: int = 0) -> bytes:
+    """Fast path: the state message of measurement y (2N + 4) without building a StateMsg."""
+    m = N + 2
+    v = np.ascontiguousarray(y, dtype="<f8")[:2 * m if with_rates else m]
+    if len(v) != (2 * m if with_rates else m) or not np.isfinite(v).all():
+        raise WireError("state values must be finite and match N")
+    flags = (int(flags) & ~HAS_RATES & STATE_FLAGS_MASK) | (HAS_RATES if with_rates else 0)
+    return HEADER.pack(MAGIC, SCHEMA_VERSION, TYPE_STATE, N - 1, flags, epoch, 0, seq, float(t)) + v.tobytes()
+
+
+def decode_state_y(buf):
+    """Fast path: (seq, t, flags, epoch, y, has_rates) with y the 2N + 4 measurement (zero rates if none)."""
+    buf, n, flags, epoch, seq, t = _header(buf, TYPE_STATE)
+    _check_n(n)
+    if flags & ~STATE_FLAGS_MASK:
+        raise WireError(f"unknown state flags 0x{flags:04x}")
+    m = n + 3
+    has = bool(flags & HAS_RATES)
+    want = HEADER_SIZE + 8 * (2 * m if has else m)
+    if len(buf) != want:
+        raise WireError(f"state message of {len(buf)} bytes, expected {want} for {n} joints"
+                        f"{' with' if has else ' without'} rates")
+    v = np.frombuffer(buf, dtype="<f8", offset=HEADER_SIZE)
+    if not np.isfinite(v).all():
+        raise WireError("non-finite value in state")
+    y = np.zeros(2 * m)
+    y[:len(v)] = v
+    return seq, t, flags, epoch, y, has
+
+
 def encode_cmd(msg: CmdMsg) -> bytes:
     """Binary command message: header, u64 state_seq, u (N-1) float64."""
     u = np.ascontiguousarray(msg.u, dtype="<f8").ravel()

@@ -1,6 +1,7 @@
 """`snakevhc plant`, `snakevhc controller`, `snakevhc router`: the Zenoh nodes on the command line."""
 from __future__ import annotations
 
+import os
 import sys
 import threading
 
@@ -13,6 +14,8 @@ def _scenario_args(p):
                    help="override a scenario field (repeatable)")
     p.add_argument("--robot", default="sim", help="robot id in the key expressions snakevhc/<robot>/... (default sim)")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="run the loop with SCHED_FIFO priority P (1-99; needs the privilege; default off)")
 
 
 def add_parser(subparsers) -> None:
@@ -50,7 +53,19 @@ def add_parser(subparsers) -> None:
     r.set_defaults(func=cmd_router)
 
 
+def _realtime_priority(args) -> None:
+    """SCHED_FIFO for this process before any thread exists (Zenoh's threads inherit it)."""
+    prio = getattr(args, "rt_priority", 0)
+    if not prio:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, min(99, prio))))
+    except (OSError, AttributeError) as exc:
+        print(f"snakevhc: warning: cannot set real-time priority {prio}: {exc}", file=sys.stderr)
+
+
 def _open(args):
+    _realtime_priority(args)
     try:
         return zsession.session_from_args(args)
     except zsession.SessionError as exc:

@@ -10,6 +10,7 @@ serves `params`, publishes `telemetry`. Bad messages are dropped and counted, ne
 """
 from __future__ import annotations
 
+import gc
 import math
 import random
 import signal
@@ -88,6 +89,30 @@ class LinkStats:
                     latency_ms_max=float(lat.max() * 1e3) if len(lat) else math.nan)
 
 
+class PeriodRecord:
+    """Per-period log of the plant in preallocated arrays (no per-period Python objects)."""
+
+    def __init__(self, nu, cap=65536):
+        self.n = 0
+        self.scal = np.zeros((cap, 6))   # wall, t, seq, flags, epoch, late
+        self.u = np.zeros((cap, nu))
+
+    def add(self, wall, t, seq, flags, u, epoch, late):
+        if self.n == len(self.scal):
+            self.scal = np.concatenate([self.scal, np.zeros_like(self.scal)])
+            self.u = np.concatenate([self.u, np.zeros_like(self.u)])
+        r = self.scal[self.n]
+        r[0], r[1], r[2], r[3], r[4], r[5] = wall, t, seq, flags, epoch, late
+        self.u[self.n] = u
+        self.n += 1
+
+    def save(self, path, **extra):
+        s, u = self.scal[:self.n], self.u[:self.n]
+        np.savez(path, wall=s[:, 0], t=s[:, 1], seq=s[:, 2].astype(np.int64), flags=s[:, 3].astype(np.int64),
+                 cmd_epoch=s[:, 4].astype(np.int64), late=s[:, 5], u=u, u_norm=np.sqrt(np.sum(u * u, axis=1)),
+                 **extra)
+
+
 class _Node:
     """Signal handling and shutdown shared by both nodes."""
 
@@ -117,6 +142,7 @@ class _Node:
         return self.exit_code
 
     def _run_loop(self):
+        gc.disable()  # no collector pauses inside the control loop (the loops allocate no cycles)
         try:
             self.loop()
         except zenoh.ZError:
@@ -126,6 +152,7 @@ class _Node:
                 _log(f"snakevhc: {type(self).__name__} failed: {type(exc).__name__}: {exc}")
                 self.exit_code = 1
         finally:
+            gc.enable()
             self.stop.set()
 
     def shutdown(self):
@@ -169,13 +196,15 @@ class PlantNode(_Node):
         self.cmd_epoch = None
         self.cmd_seq = -1
         self.last_cmd_arrival = -math.inf
+        self.lat_seq = 0
         self.latest_epoch = None
         self.latest = None      # (u, state_seq, arrival perf_counter)
         self.pub_time = np.zeros(4096)
         self.wd_tripped = False
         self.saturated = False
         self.bad_since = False
-        self.rows = []
+        self.rec = PeriodRecord(self.N - 1)
+        self.late = 0.0
         self.state_buf = b""
         self.wait_since = None
         self.state_pub = _publisher(session, self.keys.state)
@@ -237,9 +266,8 @@ class PlantNode(_Node):
         if not resend:
             self.seq += 1
             y = self.plant.measure()
-            msg = wire.state_from_measurement(self.seq, self.plant.t, self.N, y, self.flags(),
-                                              with_rates=self.with_rates, epoch=self.epoch)
-            self.state_buf = wire.encode_state(msg)
+            self.state_buf = wire.encode_state_y(self.seq, self.plant.t, self.N, y, self.flags(),
+                                                 with_rates=self.with_rates, epoch=self.epoch)
             self.bad_since = False
         if self.drop_state and self.fault_rng.random() < self.drop_state:
             return  # injected fault: this state message is lost
@@ -281,7 +309,8 @@ class PlantNode(_Node):
         self.cmd_seq = c.seq
         self.last_cmd_arrival = arrival
         self.latest_epoch = c.epoch
-        if c.state_seq == self.seq:
+        if c.epoch == self.cmd_epoch and c.state_seq > self.lat_seq:  # first answer to that state
+            self.lat_seq = c.state_seq
             self.stats.add_latency(arrival - self.pub_time[c.state_seq % 4096])
         if self.wd_tripped:
             self.say(f"command link recovered after watchdog trip; applying commands again")
@@ -293,8 +322,8 @@ class PlantNode(_Node):
         ua = self.plant.apply(np.zeros(self.N - 1) if zero else u)
         self.saturated = (not zero) and bool(np.any(np.abs(u) > self.sc.robot.u_max))
         self.stats.periods += 1
-        self.rows.append((time.time(), self.plant.t, self.seq, self.flags(), float(np.linalg.norm(ua)), ua,
-                          0 if zero else (self.latest_epoch or 0)))
+        self.rec.add(time.time(), self.plant.t, self.seq, self.flags(), ua, 0 if zero else (self.latest_epoch or 0),
+                     self.late)
         return ua
 
     def _handle_pending(self):
@@ -345,10 +374,10 @@ class PlantNode(_Node):
         resender = threading.Thread(target=self._resend_loop, daemon=True)
         resender.start()
         while not self.stop.is_set() and not self.done():
-            self._handle_pending()
-            if self.paused:
+            stepped = self._handle_pending()
+            if self.paused and not stepped:
                 self.publish_state(resend=bool(self.state_buf))
-                self.stop.wait(0.05)
+                self.stop.wait(0.02)
                 continue
             self.publish_state()
             self.wait_since = time.perf_counter()
@@ -402,12 +431,13 @@ class PlantNode(_Node):
             target = t0 + k * T
             sleep_until(target)
             now = time.perf_counter()
+            self.late = now - target
             if now - target > T:  # we overran a whole period ourselves: re-anchor the clock
                 self.stats.missed += int((now - target) / T)
                 t0 = now - k * T
             stepped = self._handle_pending()
             if self.paused and not stepped:
-                if k % 50 == 0:
+                if k % 20 == 0:
                     self.publish_state(resend=True)
                 continue
             with self.lock:
@@ -445,19 +475,10 @@ class PlantNode(_Node):
 
     def write_record(self):
         """Save per-period rows, the final state and the link statistics (npz)."""
-        if not self.record_path:
-            return
-        import json
-        rows = self.rows
-        n = len(rows)
-        np.savez(self.record_path,
-                 wall=np.array([r[0] for r in rows]), t=np.array([r[1] for r in rows]),
-                 seq=np.array([r[2] for r in rows], np.int64), flags=np.array([r[3] for r in rows], np.int64),
-                 u_norm=np.array([r[4] for r in rows]),
-                 u=np.array([r[5] for r in rows]).reshape(n, self.N - 1), x=self.plant.x,
-                 cmd_epoch=np.array([r[6] for r in rows], np.int64),
-                 latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
-                 stats=json.dumps(self.stats.summary()))
+        if self.record_path:
+            import json
+            self.rec.save(self.record_path, x=self.plant.x, latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
+                          stats=json.dumps(self.stats.summary()))
 
     def serve(self) -> int:
         try:
@@ -469,6 +490,15 @@ class PlantNode(_Node):
                      f"{s['latency_ms_p99']:.3f} ms, missed {s['missed']}, bad {s['bad']}, dup {s['duplicate']}, "
                      f"stale {s['stale']}, watchdog trips {s['watchdog_trips']}")
         return code
+
+
+class _State:
+    """A decoded state message as the controller uses it."""
+
+    __slots__ = ("seq", "t", "flags", "epoch", "y", "has_rates")
+
+    def __init__(self, seq, t, flags, epoch, y, has_rates):
+        self.seq, self.t, self.flags, self.epoch, self.y, self.has_rates = seq, t, flags, epoch, y, has_rates
 
 
 def update_controller(ctrl: Controller, sc) -> None:
@@ -625,9 +655,9 @@ class ControllerNode(_Node):
     def parse_state(self, sample):
         """The decoded state, or None (dropped and counted) if it is malformed."""
         try:
-            m = wire.decode_state(sample.payload.to_bytes())
-            if len(m.phi) != self.N - 1:
-                raise wire.WireError(f"state has {len(m.phi)} joints, controller expects {self.N - 1}")
+            m = _State(*wire.decode_state_y(sample.payload.to_bytes()))
+            if len(m.y) != 2 * self.N + 4:
+                raise wire.WireError(f"state has {len(m.y) // 2 - 3} joints, controller expects {self.N - 1}")
             return m
         except wire.WireError as exc:
             self.stats.bad += 1
@@ -669,7 +699,7 @@ class ControllerNode(_Node):
                 self.sc = new_sc
             except ValueError as exc:
                 self.say(f"parameter update refused: {exc}")
-        y, has_rates = wire.measurement_from_state(m)
+        y, has_rates = m.y, m.has_rates
         if not has_rates:
             self.rate_state = fill_rates(self.rate_filter, self.rate_state, m.t, y, self.N)
         u, tele = self.ctrl.step(y, m.t)
@@ -690,7 +720,7 @@ class ControllerNode(_Node):
     def publish_telemetry(self, m, tele, u, has_rates, latency, stale=False):
         v = dict(tele)
         v.update(u_norm=float(np.linalg.norm(u)), u_absmax=float(np.max(np.abs(u))), px=float(self.ctrl.p[0]),
-                 py=float(self.ctrl.p[1]), theta_N=float(m.theta_N) if m is not None else math.nan,
+                 py=float(self.ctrl.p[1]), theta_N=float(m.y[self.N - 1]) if m is not None else math.nan,
                  state_seq=float(self.state_seq), state_age=0.0, latency=latency, bad_msgs=float(self.stats.bad),
                  missed=float(self.stats.missed))
         v.update(self.metrics.values())

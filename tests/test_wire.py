@@ -75,6 +75,12 @@ def test_measurement_conversion_is_exact():
     m = wire.state_from_measurement(1, p.t, 10, y, 0)
     y2, has = wire.measurement_from_state(wire.decode_state(wire.encode_state(m)))
     assert has and y2.tobytes() == y.tobytes()
+    for rates in (True, False):  # the nodes' fast paths are the same bytes and values
+        b = wire.encode_state(wire.state_from_measurement(4, p.t, 10, y, wire.ESTOP, with_rates=rates, epoch=3))
+        assert wire.encode_state_y(4, p.t, 10, y, wire.ESTOP, with_rates=rates, epoch=3) == b
+        seq, t, flags, epoch, yy, has = wire.decode_state_y(b)
+        assert (seq, t, epoch, has) == (4, p.t, 3, rates) and flags & wire.ESTOP
+        assert yy.tobytes() == (y if rates else np.r_[y[:12], np.zeros(12)]).tobytes()
     m = wire.state_from_measurement(1, p.t, 10, y, 0, with_rates=False)
     y3, has = wire.measurement_from_state(wire.decode_state(wire.encode_state(m)))
     assert not has and np.array_equal(y3[:12], y[:12]) and not np.any(y3[12:])
@@ -140,9 +146,15 @@ def _decode_all(b):
         try:
             m = dec(b)
         except wire.WireError:
+            if dec is wire.decode_state:
+                with pytest.raises(wire.WireError):
+                    wire.decode_state_y(b)
             continue
         if dec is wire.decode_state:
             _check_state(m)
+            seq, t, flags, epoch, y, has = wire.decode_state_y(b)
+            assert (seq, t, flags, epoch, has) == (m.seq, m.t, m.flags, m.epoch, m.rates is not None)
+            assert np.all(np.isfinite(y)) and y[:len(m.phi)].tobytes() == m.phi.tobytes()
             assert wire.decode_state(wire.encode_state(m)).phi.tobytes() == m.phi.tobytes()
         elif dec is wire.decode_cmd:
             assert np.all(np.isfinite(m.u)) and len(m.u) >= 1 and math.isfinite(m.t)

@@ -1,7 +1,6 @@
 """Plant and controller as real processes over real Zenoh sessions on loopback."""
 import contextlib
 import json
-import os
 import signal
 import socket
 import subprocess
