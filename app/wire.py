@@ -20,8 +20,10 @@ theta_N_dot, x_N_dot, y_N_dot: exactly the measurement vector y of ``Plant.measu
 cmd payload: u64 state_seq (the state it answers) at byte 32, then u (n) joint torques [N m].
 telemetry payload: the values of TELEMETRY_FIELDS, in that order.
 
-Events are UTF-8 JSON objects {"v": 1, "event": NAME, ...}. Decoders raise WireError on
-anything malformed and never return non-finite state or torques.
+Events are UTF-8 JSON objects {"v": 1, "event": NAME, ...} with NAME one of reset, pause,
+resume, estop, step, set ({"values": {"noise.sigma_theta": ...}}: the controller forwards
+sensor-noise changes to a simulated robot). Decoders raise WireError on anything malformed
+and never return non-finite state or torques.
 """
 from __future__ import annotations
 

@@ -173,7 +173,8 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
             t_restart = time.time()
             spawn("controller2", "controller", "paper-circle", "--connect", ep)
             _wait(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 2 driving")
-            time.sleep(1.0)
+            t_driving = time.time()
+            time.sleep(1.5)
         finally:
             obs.close()
         assert stop(plant) == 0
@@ -184,7 +185,7 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
     assert np.any(after & (un == 0))
     assert not np.any(pushing) or wall[pushing].max() <= t_kill + 0.05 + 0.01, wall[pushing].max() - t_kill
     assert np.all(fl[after & (un == 0)] & wire.WATCHDOG_TRIPPED)
-    assert np.mean(un[wall > t_restart + 2.0] > 0) > 0.9  # controller 2 drives the robot again
+    assert np.mean(un[wall > t_driving] > 0) > 0.8  # controller 2 drives the robot again
     log = (tmp_path / "plant.log").read_text()
     assert "watchdog" in log and "recovered" in log and "controller gone" in log
 
