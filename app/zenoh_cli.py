@@ -91,7 +91,7 @@ def cmd_plant(args) -> int:
 
 def cmd_controller(args) -> int:
     from snakevhc.app.scenario import load_scenario
-    from snakevhc.app.zenoh_nodes import ControllerNode
+    from snakevhc.app.zenoh_controller import ControllerNode
     from snakevhc.control.rate_estimator import RateFilter
     sc = load_scenario(args.scenario, args.overrides)
     try:
