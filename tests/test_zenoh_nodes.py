@@ -266,3 +266,31 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
     held = (wall > t_estop + 0.01) & (wall < t_reset)
     assert held.sum() > 300 and np.all(d["u_norm"][held] == 0) and np.all(d["flags"][held] & wire.ESTOP)
     assert np.mean(d["u_norm"][wall > t_reset + 0.3] > 0) > 0.9
+
+
+def test_plant_and_controller_through_a_router_with_an_observer(tmp_path):
+    """`snakevhc router` between plant and controller (as on several machines); a peer observer sees both."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sc = load_scenario("paper-circle")
+    with nodes(tmp_path) as spawn:
+        spawn("router", "router", "--listen", ep)
+        ctl = spawn("controller", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "1")
+        obs = open_session(connect=[ep])
+        try:
+            tele = []
+            obs.declare_subscriber(wire.keys().telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
+            _wait(lambda: list(obs.liveliness().get(wire.keys().alive_controller, timeout=0.5)), 60,
+                  "the controller's liveliness token through the router")
+            plant = spawn("plant", "plant", "paper-circle", "--lockstep", "--duration", "2", "--connect", ep,
+                          "--record", "plant.npz")
+            assert wait_exit(plant, 90) == 0
+        finally:
+            obs.close()
+        stop(ctl)
+    d = np.load(tmp_path / "plant.npz")
+    s = Simulation(sc)
+    s.advance(len(d["t"]))
+    assert len(d["t"]) == 2000 and d["x"].tobytes() == s.x.tobytes()
+    assert len(tele) > 100 and tele[-1].values["state_seq"] > 1000
+    assert all(np.isfinite(tele[-1].values[k]) for k in ("h", "theta_ref", "v_ref", "lam", "phi0", "P3"))
