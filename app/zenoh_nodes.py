@@ -318,8 +318,9 @@ class PlantNode(_Node):
         ua = self.plant.apply(np.zeros(self.N - 1) if zero else u)
         self.saturated = (not zero) and bool(np.any(np.abs(u) > self.sc.robot.u_max))
         self.stats.periods += 1
-        self.rec.add(time.time(), self.plant.t, self.seq, self.flags(), ua, 0 if zero else (self.latest_epoch or 0),
-                     self.late)
+        if self.record_path:
+            self.rec.add(time.time(), self.plant.t, self.seq, self.flags(), ua, 0 if zero else (self.latest_epoch or 0),
+                         self.late)
         return ua
 
     def _handle_pending(self):
@@ -439,7 +440,8 @@ class PlantNode(_Node):
             with self.lock:
                 latest = self.latest
             u = None
-            if latest is not None and now - latest[2] <= self.watchdog:
+            # a command is good for `watchdog` seconds after the state it answers was sent
+            if latest is not None and now - self.pub_time[latest[1] % 4096] <= self.watchdog:
                 u = latest[0]
                 if latest[1] != self.seq:
                     self.stats.missed += 1

@@ -121,7 +121,7 @@ def add_session_args(parser, role: str = "client") -> None:
     if role != "router":
         g.add_argument("--mode", choices=["peer", "client", "router"], default=None,
                        help="zenoh session mode (default: the config file's, else router for a plant that "
-                            "listens, peer otherwise)")
+                            "listens, client for a plant that connects and for the controller, peer otherwise)")
     g.add_argument("--tls-root-ca", metavar="PEM", help="CA certificate that signs the peer's TLS certificate")
     g.add_argument("--tls-cert", metavar="PEM", help="own TLS certificate (listening side, or mTLS client)")
     g.add_argument("--tls-key", metavar="PEM", help="private key of --tls-cert")
