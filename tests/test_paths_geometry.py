@@ -353,3 +353,16 @@ def test_hint_of_another_path_or_garbage_is_ignored():
             path_eval(KIND_SPLINE, a.data(), garbage, q[0], q[1], out)
             path_eval(KIND_SPLINE, a.data(), np.zeros(HINT_SIZE), q[0], q[1], ref)
             np.testing.assert_allclose(out, ref, atol=1e-12)
+
+
+def test_hessian_across_the_seam_of_a_closed_curve():
+    """Regression (found by hypothesis): a foot point at the seam of a closed curve was clamped to
+    the first segment's start instead of moving onto the last segment, freezing the normal."""
+    path = PointsPath(points=((3.0, 0.0), (0.9270509831248424, 1.902113032590307),
+                              (-2.427050983124842, 1.1755705045849465), (-2.427050983124843, -1.175570504584946),
+                              (1.3619714992186398, -1.782013048376736)), closed=True)
+    p = np.array([3.15328802e+00, -1.35131692e-03])
+    _, _, H = path.eval(p)
+    e = 1e-6
+    fdH = np.array([(path.eval(p + e * u)[1] - path.eval(p - e * u)[1]) / (2 * e) for u in np.eye(2)])
+    np.testing.assert_allclose(H, fdH.T, atol=1e-6)

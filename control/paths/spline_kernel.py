@@ -312,6 +312,12 @@ def spline_eval(data, hint, px, py, out):
             d2 = 1e300
     if full:
         i, t, d2, thr, w = _global(data, M, closed, px, py, i, t, d2)
+        if 0 <= i < M:
+            # a foot point clamped at a segment's end may belong to its neighbour (e.g. the seam
+            # of a closed curve): let the local walk cross over
+            i2, t2, d22, ok2 = _local(data, M, closed, i, t, px, py)
+            if ok2 and d22 <= d2 * (1.0 + 1e-12) + 1e-24:  # equal up to rounding: a true stationary point wins
+                i, t, d2 = i2, t2, d22
         hint[3] = px
         hint[4] = py
         hint[5] = min(max(i, 0), M - 1)
