@@ -33,6 +33,8 @@ ROLE_DEFAULTS = {
 # anything else (dashboards, tools) is a peer, which never blocks when nothing listens yet.
 ROLE_MODES = {"plant": "router", "router": "router", "controller": "client", "client": "peer"}
 CLIENT_WAIT = {"connect/timeout_ms": -1, "connect/exit_on_failure": False}
+# retry a lost or not-yet-listening endpoint every 0.1-0.5 s (zenoh's default backs off to seconds)
+RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
 
 
 class SessionError(RuntimeError):
@@ -80,6 +82,8 @@ def build_config(mode: str | None = "peer", listen=None, connect=None, config_fi
     for what in ("multicast", "gossip"):
         if not (config_file and (scouting.get(what) or {}).get("enabled") is True):
             _set(conf, f"scouting/{what}/enabled", False)
+    if not config_file:
+        _set(conf, "connect/retry", RETRY)
     if tls:
         for k, v in tls.items():
             if v is not None:
