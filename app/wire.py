@@ -21,7 +21,7 @@ cmd payload: u64 state_seq (the state it answers) at byte 32, then u (n) joint t
 telemetry payload: the values of TELEMETRY_FIELDS, in that order.
 
 Events are UTF-8 JSON objects {"v": 1, "event": NAME, ...} with NAME one of reset, pause,
-resume, estop, step, set ({"values": {"noise.sigma_theta": ...}}: the controller forwards
+resume, estop, step, set ({"values": {"noise": {<[noise] table>}}}: the controller forwards
 sensor-noise changes to a simulated robot). Decoders raise WireError on anything malformed
 and never return non-finite state or torques.
 """
@@ -69,7 +69,7 @@ TELEMETRY_FIELDS = (
 )
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
-EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise.*": ...}}
+EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise": {...}}}
 MAX_EVENT_BYTES = 4096
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")

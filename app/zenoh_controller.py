@@ -132,10 +132,8 @@ class ControllerNode(_Node):
         old = self._current_sc()
         with self.lock:
             self.pending_sc = sc
-        if sc.noise != old.noise:  # sensor noise lives on the (simulated) robot
-            n = sc.noise
-            self.events_pub.put(wire.encode_event("set", values={"noise.sigma_theta": n.sigma_theta,
-                                                                 "noise.sigma_p": n.sigma_p, "noise.hold": n.hold}))
+        if sc.noise != old.noise:  # sensor noise lives on the (simulated) robot: forward the [noise] table
+            self.events_pub.put(wire.encode_event("set", values={"noise": dict(sc.raw.get("noise", {}))}))
 
     def _on_query(self, query):
         try:

@@ -23,6 +23,7 @@ import zenoh
 
 from snakevhc.app import wire
 from snakevhc.app.loop import Plant
+from snakevhc.app.noise import noise_source
 
 DEFAULT_WATCHDOG = 0.05
 DEFAULT_STALE = 0.05
@@ -339,16 +340,11 @@ class PlantNode(_Node):
                 stepped = True
             elif p[0] == "set" and isinstance(p[1], dict):
                 try:
-                    keys = {k: v for k, v in p[1].items() if str(k).startswith("noise.")}
+                    keys = {k: v for k, v in p[1].items() if k == "noise" or str(k).startswith("noise.")}
                     if keys:
                         self.sc = self.sc.with_overrides(keys)
-                        k = self.plant.k
                         self.plant.scenario = self.sc
-                        from snakevhc.app.loop import NoiseSource
-                        n = self.sc.noise
-                        self.plant.noise = NoiseSource(self.sc.seed, self.N, n.sigma_theta, n.sigma_p,
-                                                       self.sc.noise_hold_periods)
-                        self.plant.noise._last_index = k // self.plant.noise.n_hold - 1
+                        self.plant.noise = noise_source(self.sc, start_period=self.plant.k)
                         self.say(f"sensor noise set: {keys}")
                 except Exception as exc:
                     self.say(f"refused set event: {exc}")

@@ -246,6 +246,9 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
             assert r["ok"] and r["scenario"]["gains"]["K_tran"] == 0.7
             r = request(s, k.params, {"set": {"gains.K_tran": "fast"}})
             assert not r["ok"] and "K_tran" in r["error"]
+            r = request(s, k.params, {"set": {"noise.sigma_theta": 0.01}})  # forwarded to the robot's sensors
+            assert r["ok"] and r["scenario"]["noise"]["sigma_theta"] == 0.01
+            _wait(lambda: "sensor noise set" in (tmp_path / "plant.log").read_text(), 10, "noise reaching the plant")
             # e-stop latches: resume does not clear it, reset does
             s.put(k.events, wire.encode_event("estop"))
             _wait(lambda: states[-1].flags & wire.ESTOP, 5, "estop flag")
