@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snakevhc.app.engine import (
-    CTRL_PD, CTRL_VHC, REC, REC_NAMES, REC_SIZE, STATUS_OK, STATUS_TEXT, engine_buffers, run_periods,
+    CTRL_PD, CTRL_VHC, REC, REC_SIZE, STATUS_OK, STATUS_TEXT, engine_buffers, run_periods,
 )
 from snakevhc.app.noise import noise_source
 from snakevhc.app.scenario import Scenario
@@ -228,6 +228,19 @@ class Controller:
         self.u = np.zeros(self.N - 1)
         self.tele = np.zeros(TELE_SIZE)
         self.hv = np.zeros(6)
+
+    def update(self, scenario: Scenario) -> None:
+        """Swap in new gains, gait, path or model keeping the compensator state (like Simulation.update)."""
+        old = self.scenario
+        if scenario.robot.N != old.robot.N or scenario.control_period != old.control_period:
+            raise ValueError("robot.N and control_period apply on restart only")
+        self.scenario = scenario
+        self.cp = scenario.vhc.pack()
+        self.pp = scenario.pd.pack(self.N)
+        self.kind = CTRL_VHC if scenario.controller == "vhc" else CTRL_PD
+        if scenario.path != old.path:
+            self.pdata = scenario.path.data()
+            self.hint[:] = 0.0
 
     def step(self, y, t: float):
         """Torques u (N-1) and telemetry (dict) for measurement y taken at time t."""

@@ -14,7 +14,6 @@ import numpy as np
 import zenoh
 
 from snakevhc.app import wire
-from snakevhc.app.engine import CTRL_PD, CTRL_VHC
 from snakevhc.app.loop import Controller, Plant
 from snakevhc.app.params_service import ParamsService
 from snakevhc.app.zenoh_nodes import DEFAULT_STALE, LAT_RING, LinkStats, _new_epoch, _Node, _publisher, _log
@@ -31,17 +30,8 @@ class _State:
 
 
 def update_controller(ctrl: Controller, sc) -> None:
-    """Swap parameters of a running Controller keeping its compensator state (like Simulation.update)."""
-    old = ctrl.scenario
-    if sc.robot.N != old.robot.N or sc.control_period != old.control_period:
-        raise ValueError("robot.N and control_period apply on restart only")
-    ctrl.scenario = sc
-    ctrl.cp = sc.vhc.pack()
-    ctrl.pp = sc.pd.pack(ctrl.N)
-    ctrl.kind = CTRL_VHC if sc.controller == "vhc" else CTRL_PD
-    if sc.path != old.path:
-        ctrl.pdata = sc.path.data()
-        ctrl.hint[:] = 0.0
+    """Swap parameters of a running Controller keeping its compensator state."""
+    ctrl.update(sc)
 
 
 class RunningMetrics:
