@@ -104,6 +104,7 @@ def served():
         probe.wait(lambda: True, 60, "the first state")
         yield url, probe, proc, lines
     finally:
+        (artifacts() / "serve.log").write_text("".join(lines))
         if probe is not None:
             probe.session.close()
         if proc.poll() is None:
@@ -122,7 +123,8 @@ def page(served):
     with playwright.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
-            pg = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+            ctx = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}, accept_downloads=True)
+            pg = ctx.new_page()
             pg.goto(url)
             pg.get_by_text("linked").first.wait_for(timeout=60_000)
             yield pg
@@ -146,6 +148,11 @@ def _wait_text(page, pattern, timeout=10_000):
 
 
 def _fill(pg, label, value):
+    """Enter a value into a number box at once (as a paste does), then Enter.
+
+    The page applies an edit 0.4 s after the last change. viser's number box does not
+    resend a string the server has just reverted, so the tests never enter the same
+    refused string twice."""
     box = pg.get_by_label(label, exact=True)
     box.fill(str(value))
     box.press("Enter")
@@ -162,6 +169,7 @@ def test_page_loads_and_the_snake_moves(served, page):
     page.wait_for_timeout(1000)
     assert _status_time(page) > s0  # and the page shows it
     page.screenshot(path=str(artifacts() / "dashboard-running.png"))
+    assert page.get_by_role("button", name=re.compile("share", re.I)).count() == 0  # no public tunnel button
     page.get_by_role("tab", name="Analysis").click()
     _wait_text(page, re.compile("All loops stable"))
     page.screenshot(path=str(artifacts() / "dashboard-analysis.png"))
@@ -182,8 +190,17 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     _wait_text(page, re.compile("gains.K_tran must be in"))
     assert probe.params()["gains"]["K_tran"] == 1.3
     assert page.get_by_label("K_tran [1/s]", exact=True).input_value() == "1.3"
+    # a second tab shows the same value
+    other = page.context.new_page()
+    try:
+        other.goto(page.url)
+        other.get_by_role("tab", name="Gains").click()
+        other.wait_for_function("() => [...document.querySelectorAll('input')].some(i => i.value === '1.3')",
+                                timeout=30_000)
+    finally:
+        other.close()
     # a choice the analysis predicts unstable asks first; declining keeps the old value
-    _fill(page, "ε [s]", 0.0004)
+    _fill(page, "ε [s]", 0.0003)
     _wait_text(page, "Predicted unstable")
     page.screenshot(path=str(artifacts() / "dashboard-unstable-warning.png"))
     page.get_by_role("button", name="Keep the old value").click()
@@ -284,6 +301,54 @@ def test_reset_with_a_new_number_of_links(served, page):
     probe.wait(lambda: probe.state.t > 1.0 and probe.state.n_joints == 5, 15, "the 6-link run moving")
     page.wait_for_timeout(1500)
     page.screenshot(path=str(artifacts() / "dashboard-reset-6-links.png"))
+
+
+def test_divergence_is_paused_explained_and_reset_in_one_click(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
+    _wait_text(page, "Predicted unstable")
+    page.get_by_role("button", name="Apply anyway").click()
+    _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s: the (speed|head-angle) compensator ran away"), timeout=20_000)
+    probe.wait(lambda: probe.state.flags & wire.DIVERGED and probe.state.flags & wire.PAUSED, 10, "diverged+paused")
+    page.screenshot(path=str(artifacts() / "dashboard-diverged.png"))
+    page.get_by_role("button", name="Reset after divergence").click()
+    probe.wait(lambda: not probe.state.flags & (wire.DIVERGED | wire.PAUSED) and probe.state.t > 0.5, 20,
+               "a fresh run going")
+    assert probe.params()["gains"].get("K_D", 10.0) == 10.0  # the last stable gains came back
+    t0 = probe.pose()[0]
+    time.sleep(1.0)
+    assert probe.pose()[0] > t0 and not probe.state.flags & wire.DIVERGED
+
+
+def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_path):
+    _, probe, _, _ = served
+    assert probe.params()["path"]["kind"] == "points"
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_download(timeout=20_000) as dl:
+        page.get_by_role("button", name="Save scenario (TOML)").click()
+    saved = tmp_path / "saved.toml"
+    dl.value.save_as(saved)
+    import tomllib
+    raw = tomllib.loads(saved.read_text())
+    assert raw["path"]["kind"] == "points" and len(raw["path"]["points"]) == 8
+    with page.expect_download(timeout=20_000) as dl:
+        page.get_by_role("button", name="CSV").click()
+    csv = tmp_path / "run.csv"
+    dl.value.save_as(csv)
+    head = csv.read_text().splitlines()
+    assert head[0].startswith("t,theta_ref,v_ref,h,") and len(head) > 10
+    raw["gains"]["K_tran"] = 0.77
+    raw["path"] = {"kind": "circle", "radius": 3.0, "center": [0.0, 0.0]}
+    import tomli_w
+    mine = tmp_path / "mine.toml"
+    mine.write_text(tomli_w.dumps(raw))
+    with page.expect_file_chooser(timeout=20_000) as fc:
+        page.get_by_role("button", name="Load scenario (TOML)").click()
+    fc.value.set_files(str(mine))
+    probe.wait(lambda: probe.params()["path"].get("radius") == 3.0, 20, "the loaded scenario's path")
+    assert probe.params()["gains"]["K_tran"] == 0.77
+    probe.wait(lambda: probe.state.t < 5.0, 10, "the reset that loading does")
 
 
 def test_server_survives_garbage_from_the_network(served, page):

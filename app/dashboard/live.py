@@ -139,18 +139,20 @@ class LiveLoop:
                 self.paused = True
                 self._run(n)
         elif name == "reset":
-            sc = self.base
+            with self._lock:  # parameters accepted just before the reset apply to the new run
+                sc, self._pending = self._pending or self.base, None
             if isinstance(ev.get("set"), dict) and ev["set"]:
                 try:
                     sc = sc.with_overrides(ev["set"])
                 except ScenarioError as exc:
                     print(f"snakevhc live: reset refused: {exc}", file=sys.stderr)
+                    if sc is not self.base:
+                        self._install(sc)
                     return
-            with self._lock:
-                self._pending = None
             self.estop = False
             self.base = sc
             self.sim.reset(sc)
+            self.last = None
             self.epoch = int.from_bytes(os.urandom(4), "little")
             self.seq = 0
             self._reset_history()

@@ -34,6 +34,7 @@ SCALES = {"0.1×": 0.1, "0.2×": 0.2, "0.5×": 0.5, "1×": 1.0, "2×": 2.0, "5×
           "50×": 50.0, "100×": 100.0, "as fast as possible": 0.0}
 WINDOWS = {"last 20 s": 20.0, "last 60 s": 60.0, "last 300 s": 300.0, "whole run": math.inf}
 DEG = 180.0 / math.pi
+DEBOUNCE_S = 0.4
 
 # (dotted key, label, hint, getter(sc) -> UI value, UI value -> scenario value, step)
 _g = lambda name: (lambda sc: getattr(sc.vhc.gains, name))  # noqa: E731
@@ -139,6 +140,9 @@ class Dashboard:
         self._last_msg = ""
         self._epoch = None
         self.widgets = {}                 # dotted key -> (handle, getter, convert)
+        self.last_stable = scenario if analyse(scenario).ok else None
+        self._debounce = {}               # dotted key -> pending Timer
+        self._modals = {}                 # client id -> open confirmation
         self._build()
         self.thread = threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True)
 
@@ -165,8 +169,9 @@ class Dashboard:
                                           (230, 20, 20), shaft_radius=0.025, head_radius=0.06, head_length=0.12)
         self.status = gui.add_markdown("**snakevhc** — connecting…")
         self.alert = gui.add_markdown("", visible=False)
-        self.reset_div = gui.add_button("Reset after divergence", color="red", visible=False)
-        self.reset_div.on_click(lambda ev: self._reset(ev))
+        self.reset_div = gui.add_button("Reset after divergence", color="red", visible=False,
+                                        hint="Back to t = 0 and running, with the last gains the analysis found stable")
+        self.reset_div.on_click(self._reset_after_divergence)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Sim"):
             self._build_sim()
@@ -288,7 +293,10 @@ class Dashboard:
             self.umax.value = 0.0 if math.isinf(sc.robot.u_max) or sc.robot.u_max >= 1e299 else float(sc.robot.u_max)
             self.phi0.value = sc.vhc.phi0
             self._draw_path(sc.path)
-            self.analysis_md.content = report_markdown(analyse(sc))
+            an = analyse(sc)
+            if an.ok:
+                self.last_stable = sc
+            self.analysis_md.content = report_markdown(an)
 
     def propose(self, changes, client=None, label=""):
         """Validate, check the analysis, confirm if unstable, then send to params."""
@@ -317,34 +325,59 @@ class Dashboard:
         return False
 
     def _confirm(self, changes, an, client, label):
+        old = self._modals.pop(client.client_id, None)
+        if old is not None:  # one question at a time: a newer edit replaces it
+            old.close()
         with client.gui.add_modal("Predicted unstable") as modal:
             client.gui.add_markdown("This choice makes a loop unstable:\n\n- " + "\n- ".join(an.problems()))
             yes = client.gui.add_button("Apply anyway", color="red")
             no = client.gui.add_button("Keep the old value")
 
+        self._modals[client.client_id] = modal
+
         @yes.on_click
         def _(ev):
+            self._modals.pop(client.client_id, None)
             modal.close()
             self._send(changes, client, label + " (confirmed unstable)")
 
         @no.on_click
         def _(ev):
+            self._modals.pop(client.client_id, None)
             modal.close()
             self.say("kept the old value", client=client)
             self._show_scenario(self.sc)
 
-    @safe
     def _on_param(self, key, ev):
+        """Number edits apply DEBOUNCE_S after the last keystroke, so that "1.3" is not sent as "1", "1." first."""
         if ev.client is None:
             return
-        h, _, conv = self.widgets[key]
+        with self.lock:
+            old = self._debounce.pop(key, None)
+            if old is not None:
+                old.cancel()
+            tm = threading.Timer(DEBOUNCE_S, self._apply_param, args=(key, ev.client))
+            self._debounce[key] = tm
+            tm.start()
+
+    @safe
+    def _apply_param(self, key, client):
+        with self.lock:
+            self._debounce.pop(key, None)
+        h, get, conv = self.widgets[key]
+        value = h.value  # the latest value the page sent (callbacks may run out of order)
         try:
-            val = conv(ev.target.value)
+            if float(value) == float(round(get(self.sc), 6)):
+                return  # nothing changed
         except (TypeError, ValueError):
-            self.say(f"{key}: not a number", bad=True, client=ev.client)
+            pass
+        try:
+            val = conv(value)
+        except (TypeError, ValueError):
+            self.say(f"{key}: not a number", bad=True, client=client)
             self._show_scenario(self.sc)
             return
-        self.propose({key: val}, ev.client, f"{key} = {ev.target.value:g}")
+        self.propose({key: val}, client, f"{key} = {value:g}")
 
     @safe
     def _on_friction(self, ev):
@@ -409,6 +442,19 @@ class Dashboard:
             self._divergence_shown = None
         self.obs.event("reset", set=ch) if ch else self.obs.event("reset")
         self.say("reset" + (f" with {ch}" if ch else ""), client=ev.client)
+        threading.Timer(0.5, self._resync).start()
+
+    @safe
+    def _reset_after_divergence(self, ev):
+        good = self.last_stable
+        if good is not None and not analyse(self.sc).ok:
+            r = self.obs.set_params({k: good.raw.get(k, {}) for k in ("gains", "gait", "vhc")})
+            if r.get("ok"):
+                self.say("restored the last stable gains", client=ev.client)
+        with self.lock:
+            self.trail.clear()
+        self.obs.event("reset", paused=False)
+        self.reset_div.visible = False
         threading.Timer(0.5, self._resync).start()
 
     @safe
@@ -711,7 +757,7 @@ class Dashboard:
         code = None
         if st.flags & wire.DIVERGED:
             code = STATUS_NONFINITE
-        if tele is not None:
+        if tele is not None and tele.epoch == st.epoch:  # telemetry of this run, not of the one before a reset
             v = tele.values
             if not math.isfinite(v["lam_dot"]) or abs(v["lam_dot"]) > lim.lam_dot_max:
                 code = STATUS_LAMDOT
