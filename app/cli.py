@@ -57,10 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         if mod in seen:
             continue
         seen.add(mod)
-        try:
-            m = importlib.import_module(mod)
-        except ImportError:
-            continue
+        m = importlib.import_module(mod)  # a broken plugin is an error, not a missing command
         m.add_parser(sub)
     return ap
 
