@@ -1,20 +1,17 @@
 """The dashboard in a real browser: Debian's chromium driven by Playwright, a real
 `snakevhc serve` process with its loop process, and real Zenoh. Effects are checked on
 the server side, through the same Zenoh keys any observer uses."""
-import math
 import os
 import pathlib
 import re
-import socket
-import subprocess
-import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 
-CHROMIUM = "/usr/bin/chromium"
+from snakevhc.app.dashboard.launch import CHROMIUM, CHROMIUM_ARGS, Served
+
 pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
 playwright = pytest.importorskip("playwright.sync_api")
 
@@ -24,16 +21,8 @@ from snakevhc.app.zsession import open_session  # noqa: E402
 from snakevhc.control.paths.spline import PointsPath  # noqa: E402
 from snakevhc.sim.sensors import reconstruct_np  # noqa: E402
 
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 L = 0.07
 VIEW = (1100, 760)  # fewer pixels for the software renderer
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def artifacts() -> pathlib.Path:
@@ -79,49 +68,27 @@ class Probe:
 
 @pytest.fixture(scope="module")
 def served():
-    port, zport = _free_port(), _free_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
-    proc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", "serve", "--no-browser", "--port", str(port),
-                             "--loop-listen", endpoint, "--scale", "20"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    srv = Served(scale=20)
     probe = None
     try:
-        t_end = time.time() + 60
-        url = None
-        while time.time() < t_end and url is None:
-            for x in list(lines):
-                m = re.search(r"snakevhc dashboard: (http://\S+)", x)
-                if m:
-                    url = m.group(1)
-            if proc.poll() is not None:
-                raise AssertionError("serve exited:\n" + "".join(lines))
-            time.sleep(0.1)
-        assert url, "no URL printed:\n" + "".join(lines)
-        assert url == f"http://127.0.0.1:{port}"
-        probe = Probe(endpoint)
+        srv.__enter__()
+        assert srv.url == f"http://127.0.0.1:{srv.port}"
+        probe = Probe(srv.endpoint)
         probe.wait(lambda: True, 60, "the first state")
-        yield url, probe, proc, lines
+        yield srv.url, probe, srv.proc, srv.lines
     finally:
-        (artifacts() / "serve.log").write_text("".join(lines))
+        (artifacts() / "serve.log").write_text("".join(srv.lines))
         if probe is not None:
             probe.session.close()
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
-    assert proc.returncode == 0, "".join(lines[-40:])
+        srv.stop()
+    assert srv.proc.returncode == 0, "".join(srv.lines[-40:])
 
 
 @pytest.fixture(scope="module")
 def page(served):
     url = served[0]
     with playwright.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             ctx = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}, accept_downloads=True)
             pg = ctx.new_page()

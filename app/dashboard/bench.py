@@ -16,18 +16,12 @@ What is measured, and where:
 from __future__ import annotations
 
 import os
-import re
-import socket
-import subprocess
-import sys
 import threading
 import time
 
 from snakevhc.app import wire
+from snakevhc.app.dashboard.launch import CHROMIUM, CHROMIUM_ARGS, Served
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 COUNTER_JS = """
 (() => {
   window.__poses = 0; window.__batches = 0; window.__frames = 0;
@@ -51,12 +45,6 @@ COUNTER_JS = """
   requestAnimationFrame(tick);
 })();
 """
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def headless_rate(scenario, seconds: float) -> float:
@@ -105,33 +93,17 @@ def bench_main(args) -> dict:
     out["headless_periods_per_s"] = head
     out["headless_x_realtime"] = head * T
 
-    port, zport = _free_port(), _free_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
-    proc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", "serve", "--no-browser", "--port", str(port),
-                             "--loop-listen", endpoint, "--scale", "50"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    srv = Served(scale=50).__enter__()
     session = None
     try:
-        url = None
-        t_end = time.time() + 60
-        while url is None and time.time() < t_end and proc.poll() is None:
-            for x in list(lines):
-                m = re.search(r"snakevhc dashboard: (http://\S+)", x)
-                if m:
-                    url = m.group(1)
-            time.sleep(0.1)
-        if url is None:
-            raise RuntimeError("snakevhc serve did not start:\n" + "".join(lines[-20:]))
-        session = open_session("peer", listen=[], connect=[endpoint])
+        session = open_session("peer", listen=[], connect=[srv.endpoint])
         clock = _StateClock(session)
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
                 page = browser.new_page(viewport={"width": 1100, "height": 760})
                 page.add_init_script(COUNTER_JS)
-                page.goto(url)
+                page.goto(srv.url)
                 page.get_by_text("linked").first.wait_for(timeout=60_000)
                 time.sleep(2.0)  # let the first load settle
 
@@ -164,13 +136,7 @@ def bench_main(args) -> dict:
     finally:
         if session is not None:
             session.close()
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+        srv.stop()
     if not getattr(args, "json", False):
         print(f"dashboard benchmark ({out['cpu_count']} cores, paper-circle N = {out['N']}, {win:g} s windows)")
         print(f"  headless Simulation.advance: {head:,.0f} periods/s = {out['headless_x_realtime']:.0f}x real time")
