@@ -22,6 +22,13 @@ BENCH_TARGETS = {
 }
 
 
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    """The positional SCENARIO and repeatable --set KEY=VALUE of every command that runs one."""
+    p.add_argument("scenario", help="built-in name (paper-circle, paper-line, paper-line-pd, ...) or a .toml file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. --set noise.sigma_theta=0.07 (repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     ap = argparse.ArgumentParser(prog="snakevhc", description=(
@@ -30,9 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command")
 
     run = sub.add_parser("run", help="run a scenario headless and print P1-P4")
-    run.add_argument("scenario", help="built-in name (paper-circle, paper-line, paper-line-pd, ...) or a .toml file")
-    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a scenario field, e.g. --set noise.sigma_theta=0.07 (repeatable)")
+    add_scenario_args(run)
     run.add_argument("--json", action="store_true", help="print one JSON object")
     run.add_argument("--out", metavar="FILE", help="write the per-period records to FILE.npz or FILE.csv")
     run.add_argument("--every", type=int, default=10, metavar="K",

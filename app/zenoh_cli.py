@@ -6,12 +6,11 @@ import sys
 import threading
 
 from snakevhc.app import zsession
+from snakevhc.app.cli import add_scenario_args
 
 
 def _scenario_args(p):
-    p.add_argument("scenario", help="built-in name (paper-circle, ...) or a .toml file")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario field (repeatable)")
+    add_scenario_args(p)
     p.add_argument("--robot", default="sim", help="robot id in the key expressions snakevhc/<robot>/... (default sim)")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P",

@@ -2,9 +2,7 @@
 import contextlib
 import json
 import signal
-import socket
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -13,40 +11,21 @@ import pytest
 from snakevhc.app import wire
 from snakevhc.app.loop import Controller, Plant, Simulation
 from snakevhc.app.params_service import request
+from snakevhc.app.procs import ProcessGroup, free_port
 from snakevhc.app.scenario import load_scenario
 from snakevhc.app.zsession import open_session
 
 NEAR = ["initial.p=[-2.5, 0.0]"]  # |h(0)| = 2.25, settles in ~20 s in process
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @contextlib.contextmanager
 def nodes(tmp_path):
     """spawn(name, *cli_args) starts `snakevhc ...` as a process; all are killed on exit."""
-    procs = []
-
-    def spawn(name, *args):
-        log = open(tmp_path / f"{name}.log", "w")
-        p = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", *args], stdout=log, stderr=log,
-                             cwd=tmp_path)
-        p.name, p.logfile = name, tmp_path / f"{name}.log"
-        procs.append(p)
-        return p
-
+    group = ProcessGroup(tmp_path, tail=3000)
     try:
-        yield spawn
+        yield group.spawn
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(10)
-        for p in procs:
-            print(f"--- {p.name} (rc {p.returncode}) ---\n{p.logfile.read_text()[-3000:]}")
+        group.close()
 
 
 def wait_exit(p, timeout):

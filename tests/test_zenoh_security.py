@@ -3,9 +3,7 @@ import contextlib
 import os
 import shutil
 import signal
-import socket
 import subprocess
-import sys
 import time
 from importlib import resources
 
@@ -13,17 +11,12 @@ import numpy as np
 import pytest
 
 from snakevhc.app import wire
+from snakevhc.app.procs import ProcessGroup, free_port
 from snakevhc.app.zsession import PASSWORD_ENV, SessionError, open_session
 
 USERS = {"plant": "plant-pw-1", "controller": "ctl-pw-2", "observer": "obs-pw-3"}
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _openssl(*args, cwd):
@@ -54,30 +47,21 @@ def secure_dir(tmp_path_factory):
 def secure_router(d):
     port = free_port()
     ep = f"tls/127.0.0.1:{port}"
-    procs = []
+    group = ProcessGroup(d, tail=2000, suffix=f"-{port}")
 
     def spawn(name, *args, user=None):
         env = dict(os.environ)
         if user:
             env[PASSWORD_ENV] = USERS[user]
             args = (*args, "--user", user)
-        log = open(d / f"{name}-{port}.log", "w")
-        p = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", *args], stdout=log, stderr=log, cwd=d, env=env)
-        p.name, p.logfile = name, d / f"{name}-{port}.log"
-        procs.append(p)
-        return p
+        return group.spawn(name, *args, env=env)
 
     try:
         spawn("router", "router", "--zenoh-config", "router-secure.json5", "--listen", ep)
         _wait_open(d, ep)
         yield ep, spawn
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-            p.wait(10)
-        for p in procs:
-            print(f"--- {p.name} (rc {p.returncode}) ---\n{p.logfile.read_text()[-2000:]}")
+        group.close()
 
 
 def client(d, ep, user=None, password=None, ca=True):
