@@ -149,21 +149,10 @@ def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: floa
     metrics = None
     if len(rec):
         P = rec[:, [REC["px"], REC["py"]]]
-        dist = path_distance(sc.path, P)
+        dist = sc.path.distance(P)
         metrics = compute_metrics(rec[:, REC["t"]], rec[:, REC["h"]], rec[:, REC["u_norm"]],
                                   rec[:, REC["u_absmax"]], dist, sc.window_start)
     return RunResult(sc, rec, status, t_stop, wall, metrics)
-
-
-def path_distance(path, P, stride: int = 10) -> np.ndarray:
-    """Distance to the path at every row of P; expensive kinds are sampled every ``stride`` rows."""
-    try:
-        return path.distance(P)
-    except NotImplementedError:
-        pass
-    idx = np.arange(0, len(P), stride)
-    d = path.distance(P[idx])
-    return np.interp(np.arange(len(P)), idx, d)
 
 
 def simulate(scenario: Scenario, progress=None) -> RunResult:
