@@ -16,7 +16,7 @@ from pathlib import Path
 import numba
 
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ("sim", "control", "app/engine.py", "app/bench.py", "app/path_bench.py")
+_SOURCES = ("sim", "control", "app/runtime", "app/bench")
 
 
 def _source_key() -> str:

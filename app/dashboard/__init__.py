@@ -1,1 +1,1 @@
-"""The browser dashboard: a viser page that observes and steers a loop through Zenoh (issue 5)."""
+"""The browser dashboard: a viser page that observes and steers a loop through Zenoh."""

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from snakevhc.app import wire
-from snakevhc.app.params_service import request
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.sensors import reconstruct_np
 

@@ -1,0 +1,1 @@
+"""Benchmarks: `snakevhc bench core|paths|zenoh|dashboard`, one module each."""

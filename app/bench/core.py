@@ -1,0 +1,124 @@
+"""``snakevhc bench``: controller and period cost for N = 4, 10, 20, 50, the 600 s loop, and
+the plain-numpy baseline of the same period, measured side by side in one run."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+from snakevhc.sim.jit import njit
+
+from snakevhc.app.runtime.simulation import Simulation, simulate
+from snakevhc.app.scenario import load_scenario
+from snakevhc.control.layout import TELE_SIZE
+from snakevhc.control.paths import HINT_SIZE
+from snakevhc.control.reference import vhc_reference
+from snakevhc.control.vhc import controller_workspace, vhc_step
+from snakevhc.sim import model
+from snakevhc.sim.sensors import reconstruct_np, measure_np
+
+NS = (4, 10, 20, 50)
+
+
+@njit()
+def _controller_loop(cp, th, thd, p, pd, cs0, kind, pdata, hint, T, u, tele, ws, reps):
+    cs = cs0.copy()
+    for _ in range(reps):
+        cs[:] = cs0
+        vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws)
+    return u[0]
+
+
+def _steady(N: int, settle_s: float):
+    """A simulation of the paper circle with N links, advanced into its steady state."""
+    sc = load_scenario("paper-circle", [f"robot.N={N}", f"duration={max(settle_s, 1.0)}", "window_start=0"])
+    sim = Simulation(sc)
+    sim.advance(int(settle_s / sc.control_period))
+    return sc, sim
+
+
+def _median_us(fn, reps: int, rounds: int) -> float:
+    ts = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        fn(reps)
+        ts.append((time.perf_counter() - t0) / reps * 1e6)
+    return float(np.median(ts))
+
+
+def bench_core(quick: bool = False) -> dict:
+    """The figures of ``snakevhc bench`` (see the README)."""
+    rounds = 5 if quick else 15
+    out = {"N": {}}
+    for N in NS:
+        sc, sim = _steady(N, 2.0 if quick else 20.0)
+        # reconstructed measurement at the steady state
+        y = measure_np(N, sc.robot.l, sim.x)
+        th, thd, p, pd = reconstruct_np(N, sc.vhc.model.l, y)
+        cp, cs0 = sc.vhc.pack(), sim.cs.copy()
+        u, tele, ws, hint = np.zeros(N - 1), np.zeros(TELE_SIZE), controller_workspace(N), np.zeros(HINT_SIZE)
+        args = (cp, th, thd, p, pd, cs0, sc.path.kind, sc.path.data(), hint, sc.control_period, u, tele, ws)
+        _controller_loop(*args, 10)
+        ctrl_us = _median_us(lambda r: _controller_loop(*args, r), 2000 if quick else 20000, rounds)
+        period_us = _median_us(lambda r: sim.advance(r), 1000 if quick else 10000, rounds)
+        # plain numpy: the dense reference controller and the dense model, one period
+        x = sim.x.copy()
+        cs = sim.cs.copy()
+        T = sc.control_period
+        rpb = sc.robot
+
+        def numpy_period(r):
+            nonlocal x, cs
+            for _ in range(r):
+                yy = measure_np(N, rpb.l, x)
+                a, b, c, d = reconstruct_np(N, sc.vhc.model.l, yy)
+                uu, cs, _ = vhc_reference(sc.vhc, sc.path, a, b, c, d, cs, T)
+                x = model.rk4_period(x, uu, rpb, T, sc.substeps)
+
+        numpy_us = _median_us(numpy_period, 20 if quick else 200, 3 if quick else 5)
+        out["N"][str(N)] = {"controller_us": ctrl_us, "period_us": period_us,
+                            "numpy_period_us": numpy_us, "speedup_vs_numpy": numpy_us / period_us}
+    out["period_growth_10_to_50"] = out["N"]["50"]["period_us"] / out["N"]["10"]["period_us"]
+    # the paper's 600 s circle, warm (compiled) and cold (a fresh process with an empty JIT cache)
+    sc = load_scenario("paper-circle", ["duration=60", "window_start=30"] if quick else [])
+    res = simulate(sc)
+    out["loop600_s"] = res.wall_s * (600.0 / sc.duration)
+    out["loop600_scaled_from_s"] = sc.duration
+    out["loop600_cold_s"] = _cold_run(sc.duration)
+    out["loop_cold_sim_s"] = sc.duration
+    out["realtime_factor"] = 600.0 / out["loop600_s"]
+    return out
+
+
+def _cold_run(duration: float) -> float:
+    """Wall seconds of a fresh process simulating ``duration`` s of the circle, JIT compile included."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        code = ("import time; t0 = time.perf_counter();"
+                "from snakevhc.app.runtime.simulation import simulate; from snakevhc.app.scenario import load_scenario;"
+                f"simulate(load_scenario('paper-circle', ['duration={duration}', 'window_start={duration / 2}']));"
+                "print(time.perf_counter() - t0)")
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        return float(r.stdout.strip().splitlines()[-1])
+
+
+def bench_main(args) -> dict:
+    """Entry point of ``snakevhc bench [core]``."""
+    res = bench_core(quick=getattr(args, "quick", False))
+    if not getattr(args, "json", False):
+        print(f"{'N':>4s} {'controller_us':>14s} {'period_us':>10s} {'numpy_period_us':>16s} {'speedup':>8s}")
+        for N, r in res["N"].items():
+            print(f"{N:>4s} {r['controller_us']:14.2f} {r['period_us']:10.2f} {r['numpy_period_us']:16.1f} "
+                  f"{r['speedup_vs_numpy']:7.0f}x")
+        print(f"period_us growth N=10 -> 50: {res['period_growth_10_to_50']:.2f}x")
+        print(f"paper circle, 600 s: {res['loop600_s']:.2f} s warm ({res['realtime_factor']:.0f}x real time), "
+              f"{res['loop600_cold_s']:.2f} s cold (incl. JIT compile)")
+    return res
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(json.dumps(bench_core()))

@@ -1,0 +1,151 @@
+"""`snakevhc bench dashboard`: sim speed with a browser attached, and pose updates the page receives.
+
+What is measured, and where:
+- headless: ``Simulation.advance`` alone in this process, periods per second (same scenario,
+  same machine, just before the served run);
+- served at 50x: a real ``snakevhc serve`` process (loop process + dashboard process) with
+  one headless chromium attached; the achieved sim rate is read from the ``state`` messages
+  over Zenoh (sim time advanced / wall time), against the 50x target;
+- served "as fast as possible" with the browser still attached: periods per second of the
+  loop process against the headless figure;
+- the same with the browser closed (the dashboard process still observing);
+- in the page: a script injected before viser loads wraps its Web Worker and counts the
+  scene updates of the snake's link poses that reach the page's main thread, and
+  requestAnimationFrame counts the frames the page draws.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+from snakevhc.app.link import wire
+from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+
+COUNTER_JS = """
+(() => {
+  window.__poses = 0; window.__batches = 0; window.__frames = 0;
+  const W = window.Worker;
+  function Counted(...a) {
+    const w = new W(...a);
+    w.addEventListener('message', (e) => {
+      const d = e.data;
+      if (!d || d.type !== 'message_batch') return;
+      window.__batches++;
+      for (const m of d.messages) {
+        if (m.type === 'SceneNodeUpdateMessage' && m.name === '/snake/links' && m.updates
+            && 'batched_positions' in m.updates) window.__poses++;
+      }
+    });
+    return w;
+  }
+  Counted.prototype = W.prototype;
+  window.Worker = Counted;
+  const tick = () => { window.__frames++; requestAnimationFrame(tick); };
+  requestAnimationFrame(tick);
+})();
+"""
+
+
+def headless_rate(scenario, seconds: float) -> float:
+    """Periods per second of Simulation.advance alone (chunks of 1000 periods)."""
+    from snakevhc.app.runtime.simulation import Simulation
+    sim = Simulation(scenario)
+    sim.advance(2000)  # compile / warm up
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        n += len(sim.advance(1000))
+    return n / (time.perf_counter() - t0)
+
+
+class _StateClock:
+    def __init__(self, session, robot="sim"):
+        self.t = None
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(wire.keys(robot).state, self._on)
+
+    def _on(self, sample):
+        try:
+            msg = wire.decode_state(sample.payload.to_bytes())
+        except wire.WireError:
+            return
+        with self.lock:
+            self.t = msg.t
+
+    def read(self):
+        with self.lock:
+            return self.t, time.perf_counter()
+
+
+def bench_main(args) -> dict:
+    """Run the benchmark; prints figures unless args.json; returns them as a dict."""
+    from playwright.sync_api import sync_playwright
+
+    from snakevhc.app.scenario import load_scenario
+    from snakevhc.app.link.zenoh.session import open_session
+
+    quick = bool(getattr(args, "quick", False))
+    win = 4.0 if quick else 10.0
+    sc = load_scenario("paper-circle")
+    T = sc.control_period
+    out = {"scenario": "paper-circle", "N": sc.robot.N, "window_s": win, "cpu_count": os.cpu_count()}
+    head = headless_rate(sc, win / 2)
+    out["headless_periods_per_s"] = head
+    out["headless_x_realtime"] = head * T
+
+    srv = Served(scale=50).__enter__()
+    session = None
+    try:
+        session = open_session("peer", listen=[], connect=[srv.endpoint])
+        clock = _StateClock(session)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1100, "height": 760})
+                page.add_init_script(COUNTER_JS)
+                page.goto(srv.url)
+                page.get_by_text("linked").first.wait_for(timeout=60_000)
+                time.sleep(2.0)  # let the first load settle
+
+                def window(seconds):
+                    s0, w0 = clock.read()
+                    c0 = page.evaluate("[window.__poses, window.__frames, window.__batches]")
+                    time.sleep(seconds)
+                    s1, w1 = clock.read()
+                    c1 = page.evaluate("[window.__poses, window.__frames, window.__batches]")
+                    dw = w1 - w0
+                    return (s1 - s0) / dw, [(b - a) / dw for a, b in zip(c0, c1)]
+
+                x50, (poses, frames, batches) = window(win)
+                out.update(target_x=50.0, achieved_x=x50, achieved_fraction_of_target=x50 / 50.0,
+                           page_pose_updates_per_s=poses, page_frames_per_s=frames, page_message_batches_per_s=batches)
+                session.put(wire.keys("sim").events, wire.encode_event("resume", scale=0))
+                time.sleep(1.0)
+                xfast, (poses_f, frames_f, _) = window(win)
+                out.update(fast_x=xfast, fast_periods_per_s=xfast / T,
+                           fast_fraction_of_headless=(xfast / T) / head,
+                           fast_page_pose_updates_per_s=poses_f, fast_page_frames_per_s=frames_f)
+            finally:
+                browser.close()
+        time.sleep(1.0)
+        s0, w0 = clock.read()
+        time.sleep(win)
+        s1, w1 = clock.read()
+        out["fast_no_browser_x"] = (s1 - s0) / (w1 - w0)
+        out["fast_no_browser_fraction_of_headless"] = out["fast_no_browser_x"] / T / head
+    finally:
+        if session is not None:
+            session.close()
+        srv.stop()
+    if not getattr(args, "json", False):
+        print(f"dashboard benchmark ({out['cpu_count']} cores, paper-circle N = {out['N']}, {win:g} s windows)")
+        print(f"  headless Simulation.advance: {head:,.0f} periods/s = {out['headless_x_realtime']:.0f}x real time")
+        print(f"  served at 50x, one chromium attached: {x50:.1f}x achieved "
+              f"({100 * out['achieved_fraction_of_target']:.0f}% of the target)")
+        print(f"  served as fast as possible, browser attached: {xfast:.0f}x = "
+              f"{100 * out['fast_fraction_of_headless']:.0f}% of headless")
+        print(f"  served as fast as possible, browser closed: {out['fast_no_browser_x']:.0f}x = "
+              f"{100 * out['fast_no_browser_fraction_of_headless']:.0f}% of headless")
+        print(f"  page at 50x: {poses:.1f} link-pose updates/s received, {frames:.1f} frames/s drawn "
+              f"(software WebGL); at full speed: {poses_f:.1f} updates/s, {frames_f:.1f} frames/s")
+    return out

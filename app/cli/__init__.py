@@ -1,0 +1,1 @@
+"""The snakevhc command line: one module per command family (main, run, nodes, serve)."""

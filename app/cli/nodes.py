@@ -1,0 +1,128 @@
+"""`snakevhc plant`, `snakevhc controller`, `snakevhc router`: the Zenoh nodes on the command line."""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+
+from snakevhc.app.link.zenoh import session as zsession
+from snakevhc.app.cli.main import add_scenario_args
+
+
+def _scenario_args(p):
+    add_scenario_args(p)
+    p.add_argument("--robot", default="sim", help="robot id in the key expressions snakevhc/<robot>/... (default sim)")
+    p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="run the loop with SCHED_FIFO priority P (1-99; needs the privilege; default off)")
+
+
+def add_parser(subparsers) -> None:
+    """Add the plant, controller and router subcommands."""
+    p = subparsers.add_parser("plant", help="run the simulated robot as a Zenoh node")
+    _scenario_args(p)
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--lockstep", action="store_true",
+                   help="wait for the command of every period (bit-identical to `snakevhc run`)")
+    m.add_argument("--realtime", action="store_true", help="run on the wall clock, latest command held (default)")
+    p.add_argument("--watchdog", type=float, default=0.05, metavar="S",
+                   help="zero torque when no command arrived within S seconds (default 0.05)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop at robot time S (default: scenario)")
+    p.add_argument("--no-rates", action="store_true", help="send only angles and head position (encoders + camera)")
+    p.add_argument("--record", metavar="FILE.npz", help="on exit, save per-period torques, flags, final state, latencies")
+    p.add_argument("--drop-state", type=float, default=0.0, metavar="P",
+                   help="fault injection: drop each state message with probability P")
+    zsession.add_session_args(p, role="plant")
+    p.set_defaults(func=cmd_plant)
+
+    c = subparsers.add_parser("controller", help="run the VHC (or PD) controller as a Zenoh node")
+    _scenario_args(c)
+    c.add_argument("--stale", type=float, default=0.05, metavar="S",
+                   help="state older than S seconds is stale: stop commanding (default 0.05)")
+    c.add_argument("--telemetry-every", type=int, default=10, metavar="K", help="publish telemetry every K periods")
+    c.add_argument("--rate-tau", type=float, default=0.002, metavar="S",
+                   help="time constant of the filtered derivative when the robot sends no rates")
+    c.add_argument("--record", metavar="FILE.npz", help="on exit, save compute latencies and link statistics")
+    zsession.add_session_args(c, role="controller")
+    c.set_defaults(func=cmd_controller)
+
+    r = subparsers.add_parser("router", help="run a Zenoh router (for plant and controller on several machines)")
+    zsession.add_session_args(r, role="router")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_router)
+
+
+def _realtime_priority(args) -> None:
+    """SCHED_FIFO for this process before any thread exists (Zenoh's threads inherit it)."""
+    prio = getattr(args, "rt_priority", 0)
+    if not prio:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, min(99, prio))))
+    except (OSError, AttributeError) as exc:
+        print(f"snakevhc: warning: cannot set real-time priority {prio}: {exc}", file=sys.stderr)
+
+
+def _open(args):
+    _realtime_priority(args)
+    try:
+        return zsession.session_from_args(args)
+    except zsession.SessionError as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return None
+
+
+def cmd_plant(args) -> int:
+    from snakevhc.app.scenario import load_scenario
+    from snakevhc.app.link.zenoh.plant import PlantNode
+    sc = load_scenario(args.scenario, args.overrides)
+    if not 0.0 <= args.drop_state < 1.0 or not args.watchdog > 0:
+        print("snakevhc: error: --drop-state must be in [0, 1) and --watchdog > 0", file=sys.stderr)
+        return 2
+    s = _open(args)
+    if s is None:
+        return 2
+    node = PlantNode(sc, s, robot=args.robot, lockstep=args.lockstep, watchdog=args.watchdog,
+                     duration=args.duration, with_rates=not args.no_rates, drop_state=args.drop_state,
+                     record=args.record, quiet=args.quiet)
+    return node.serve()
+
+
+def cmd_controller(args) -> int:
+    from snakevhc.app.scenario import load_scenario
+    from snakevhc.app.link.zenoh.controller import ControllerNode
+    from snakevhc.control.rate_estimator import RateFilter
+    sc = load_scenario(args.scenario, args.overrides)
+    try:
+        rf = RateFilter(tau=args.rate_tau, n_angles=sc.robot.N)
+    except ValueError as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        cfg = zsession.session_config_from_args(args)
+        print(f"controller[{args.robot}]: connecting ({cfg['mode']}) to "
+              f"{', '.join(cfg['connect'] or []) or '(config file)'}", file=sys.stderr, flush=True)
+    s = _open(args)
+    if s is None:
+        return 2
+    node = ControllerNode(sc, s, robot=args.robot, stale=args.stale, telemetry_every=args.telemetry_every,
+                          rate_filter=rf, quiet=args.quiet, record=args.record)
+    return node.serve()
+
+
+def cmd_router(args) -> int:
+    import signal
+    cfg = zsession.session_config_from_args(args)
+    s = _open(args)
+    if s is None:
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    if not args.quiet:
+        print(f"snakevhc router {s.zid()} listening on {', '.join(cfg['listen'] or []) or '(config file)'}",
+              file=sys.stderr, flush=True)
+    while not stop.wait(0.2):
+        pass
+    s.close()
+    return 0

@@ -1,0 +1,1 @@
+"""Zenoh adapters of the robot link: sessions, plant node, controller node, the local loop."""

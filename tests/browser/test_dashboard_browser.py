@@ -1,0 +1,331 @@
+"""The dashboard in a real browser: Debian's chromium driven by Playwright, a real
+`snakevhc serve` process with its loop process, and real Zenoh. Effects are checked on
+the server side, through the same Zenoh keys any observer uses."""
+import os
+import pathlib
+import re
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
+playwright = pytest.importorskip("playwright.sync_api")
+
+from snakevhc.app.link import wire  # noqa: E402
+from snakevhc.app.link.params import request  # noqa: E402
+from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
+from snakevhc.control.paths.spline import PointsPath  # noqa: E402
+from snakevhc.sim.sensors import reconstruct_np  # noqa: E402
+
+L = 0.07
+VIEW = (1100, 760)  # fewer pixels for the software renderer
+
+
+def artifacts() -> pathlib.Path:
+    d = pathlib.Path(os.environ.get("SNAKEVHC_ARTIFACTS", "artifacts"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+class Probe:
+    """A test-side Zenoh observer of robot 'sim': latest state, params queries."""
+
+    def __init__(self, endpoint):
+        self.session = open_session("peer", listen=[], connect=[endpoint])
+        self.keys = wire.keys("sim")
+        self.state = None
+        self.lock = threading.Lock()
+        self.sub = self.session.declare_subscriber(self.keys.state, self._on_state)
+
+    def _on_state(self, sample):
+        msg = wire.decode_state(sample.payload.to_bytes())
+        with self.lock:
+            self.state = msg
+
+    def pose(self):
+        st = self.state
+        y, _ = wire.measurement_from_state(st)
+        th, _, p, _ = reconstruct_np(st.n_joints + 1, L, y)
+        return st.t, p, st
+
+    def params(self):
+        r = request(self.session, self.keys.params, {}, 3.0)
+        assert r["ok"], r
+        return r["scenario"]
+
+    def wait(self, cond, timeout, what):
+        t_end = time.time() + timeout
+        while time.time() < t_end:
+            if self.state is not None and cond():
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def served():
+    srv = Served(scale=20)
+    probe = None
+    try:
+        srv.__enter__()
+        assert srv.url == f"http://127.0.0.1:{srv.port}"
+        probe = Probe(srv.endpoint)
+        probe.wait(lambda: True, 60, "the first state")
+        yield srv.url, probe, srv.proc, srv.lines
+    finally:
+        (artifacts() / "serve.log").write_text("".join(srv.lines))
+        if probe is not None:
+            probe.session.close()
+        srv.stop()
+    assert srv.proc.returncode == 0, "".join(srv.lines[-40:])
+
+
+@pytest.fixture(scope="module")
+def page(served):
+    url = served[0]
+    with playwright.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            ctx = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}, accept_downloads=True)
+            pg = ctx.new_page()
+            pg.goto(url)
+            pg.get_by_text("linked").first.wait_for(timeout=60_000)
+            yield pg
+        finally:
+            browser.close()
+
+
+def _status_time(pg):
+    txt = pg.get_by_text(re.compile(r"t = [0-9.]+ s")).first.inner_text()
+    return float(re.search(r"t = ([0-9.]+) s", txt).group(1))
+
+
+def _wait_text(page, pattern, timeout=10_000):
+    """Wait until text matching pattern is visible; on timeout save a screenshot for review."""
+    try:
+        page.get_by_text(pattern).first.wait_for(timeout=timeout)
+    except playwright.Error:
+        name = re.sub(r"[^A-Za-z0-9]+", "-", getattr(pattern, "pattern", pattern))[:40]
+        page.screenshot(path=str(artifacts() / f"failure-{name}.png"))
+        raise
+
+
+def _fill(pg, label, value):
+    """Enter a value into a number box at once (as a paste does), then Enter.
+
+    The page applies an edit 0.4 s after the last change. viser's number box does not
+    resend a string the server has just reverted, so the tests never enter the same
+    refused string twice."""
+    box = pg.get_by_label(label, exact=True)
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def test_page_loads_and_the_snake_moves(served, page):
+    _, probe, _, _ = served
+    t0, p0, _ = probe.pose()
+    s0 = _status_time(page)
+    time.sleep(3.0)
+    t1, p1, _ = probe.pose()
+    assert t1 > t0 + 5.0  # 20x real time
+    assert np.hypot(*(p1 - p0)) > 0.01  # the centre of mass moves
+    page.wait_for_timeout(1000)
+    assert _status_time(page) > s0  # and the page shows it
+    page.screenshot(path=str(artifacts() / "dashboard-running.png"))
+    assert page.get_by_role("button", name=re.compile("share", re.I)).count() == 0  # no public tunnel button
+    page.get_by_role("tab", name="Analysis").click()
+    _wait_text(page, re.compile("All loops stable"))
+    page.screenshot(path=str(artifacts() / "dashboard-analysis.png"))
+    page.get_by_role("tab", name="Robot").click()
+    _wait_text(page, re.compile("plant alive: yes · controller alive: yes"))
+    page.get_by_role("tab", name="Plots").click()
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(artifacts() / "dashboard-plots.png"))
+
+
+def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "K_tran [1/s]", 1.3)
+    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 1.3, 10, "K_tran = 1.3 in params")
+    # an invalid value is refused with the field's range and the old value stays
+    _fill(page, "K_tran [1/s]", -2)
+    _wait_text(page, re.compile("gains.K_tran must be in"))
+    assert probe.params()["gains"]["K_tran"] == 1.3
+    assert page.get_by_label("K_tran [1/s]", exact=True).input_value() == "1.3"
+    # a second tab shows the same value
+    other = page.context.new_page()
+    try:
+        other.goto(page.url)
+        other.get_by_role("tab", name="Gains").click()
+        other.wait_for_function("() => [...document.querySelectorAll('input')].some(i => i.value === '1.3')",
+                                timeout=30_000)
+    finally:
+        other.close()
+    # a choice the analysis predicts unstable asks first; declining keeps the old value
+    _fill(page, "ε [s]", 0.0003)
+    _wait_text(page, "Predicted unstable")
+    page.screenshot(path=str(artifacts() / "dashboard-unstable-warning.png"))
+    page.get_by_role("button", name="Keep the old value").click()
+    time.sleep(0.5)
+    assert probe.params()["gains"].get("eps", 0.1) == 0.1  # Table II's value, unchanged
+    assert page.get_by_label("ε [s]", exact=True).input_value() == "0.1"
+
+
+def _click_world(page, pts, centre=(VIEW[0] // 2, VIEW[1] // 2), px_per_m=40):
+    """Click each point; the software-rendered page (~4 frames/s) can miss a click, so each
+    is checked in the draw-mode line ("k points") and repeated once if it was missed."""
+    for k, (x, y) in enumerate(pts, start=1):
+        for attempt in range(3):
+            page.mouse.move(centre[0] + x * px_per_m, centre[1] - y * px_per_m)
+            page.mouse.click(centre[0] + x * px_per_m, centre[1] - y * px_per_m, delay=120)
+            try:
+                page.get_by_text(re.compile(rf"; {k} points\.")).first.wait_for(timeout=3000)
+                break
+            except playwright.Error:
+                print(f"click {k} missed (attempt {attempt + 1})")
+                continue
+        else:
+            raise AssertionError(f"click {k} never registered")
+
+
+def test_invalid_drawing_is_refused_and_the_old_path_stays(served, page):
+    _, probe, _, _ = served
+    before = probe.params()["path"]
+    page.get_by_role("tab", name="Path").click()
+    page.get_by_label("Draw mode").check()
+    _click_world(page, [(-2, -2), (2, 2), (2, -2), (-2, 2)])  # a bow tie crosses itself
+    page.get_by_role("button", name="Closed").click()
+    _wait_text(page, re.compile("refused: .*crosses itself"))
+    page.screenshot(path=str(artifacts() / "dashboard-drawing-refused.png"))
+    assert page.get_by_role("button", name="Apply drawn path").is_disabled()
+    assert probe.params()["path"] == before
+    page.get_by_role("button", name="Clear").click()
+
+
+def test_a_closed_path_drawn_by_clicking_is_followed(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Path").click()
+    if not page.get_by_label("Draw mode").is_checked():
+        page.get_by_label("Draw mode").check()
+    ang = np.linspace(0, 2 * np.pi, 9)[:-1]
+    rad = 2.6 + 0.3 * np.cos(2 * ang)
+    _click_world(page, list(zip(rad * np.cos(ang), rad * np.sin(ang))))
+    page.get_by_role("button", name="Closed").click()
+    _wait_text(page, re.compile("preview: closed path through 8 points"))
+    page.screenshot(path=str(artifacts() / "dashboard-drawing-preview.png"))
+    page.get_by_role("button", name="Apply drawn path").click()
+    probe.wait(lambda: probe.params()["path"].get("kind") == "points", 10, "the drawn path in params")
+    table = probe.params()["path"]
+    assert table["closed"] is True and len(table["points"]) == 8
+    path = PointsPath(tuple(map(tuple, table["points"])), True)
+    assert 0.8 < path.min_radius_of_curvature and 8 < path.length < 25  # the clicks became world points
+    page.get_by_role("tab", name="Sim").click()
+    _select(page, "Time scale", "as fast as possible")
+    t_start = probe.pose()[0]
+    dists = []
+
+    def close_enough():
+        t, p, _ = probe.pose()
+        d = float(path.distance(p[None, :])[0])
+        dists.append((t - t_start, d))
+        return t - t_start > 120.0 and d < 0.25
+
+    w0 = time.time()
+    probe.wait(close_enough, 90, "the snake on the drawn path")
+    print(f"followed after {dists[-1][0]:.0f} s of sim time, {time.time() - w0:.1f} s wall; final distance "
+          f"{dists[-1][1]:.3f} m")
+    # it stays on it: distance small over the last 20 s of sim time
+    tail = [d for dt, d in dists if dt > dists[-1][0] - 20.0]
+    assert max(tail) < 0.35
+    page.screenshot(path=str(artifacts() / "dashboard-drawn-path-followed.png"))
+    _select(page, "Time scale", "20×")
+
+
+def _select(page, label, option):
+    page.get_by_label(label).click()
+    page.get_by_role("option", name=option).click()
+
+
+def test_reset_with_a_new_number_of_links(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Pause").click()
+    probe.wait(lambda: probe.state.flags & wire.PAUSED, 10, "the paused flag")
+    t_before = probe.pose()[0]
+    assert t_before > 10.0
+    _fill(page, "N links (on reset)", 6)
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: probe.state.n_joints == 5 and probe.state.t == 0.0, 15, "a 6-link run at t = 0")
+    t, p, _ = probe.pose()
+    assert np.hypot(p[0] + 4.0, p[1] - 1.0) < 1e-9  # back at the start p(0) = (-4, 1)
+    assert probe.params()["robot"]["N"] == 6
+    page.get_by_role("button", name="Play").click()
+    probe.wait(lambda: probe.state.t > 1.0 and probe.state.n_joints == 5, 15, "the 6-link run moving")
+    page.wait_for_timeout(1500)
+    page.screenshot(path=str(artifacts() / "dashboard-reset-6-links.png"))
+
+
+def test_divergence_is_paused_explained_and_reset_in_one_click(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
+    _wait_text(page, "Predicted unstable")
+    page.get_by_role("button", name="Apply anyway").click()
+    _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s: the (speed|head-angle) compensator ran away"), timeout=20_000)
+    probe.wait(lambda: probe.state.flags & wire.DIVERGED and probe.state.flags & wire.PAUSED, 10, "diverged+paused")
+    page.screenshot(path=str(artifacts() / "dashboard-diverged.png"))
+    page.get_by_role("button", name="Reset after divergence").click()
+    probe.wait(lambda: not probe.state.flags & (wire.DIVERGED | wire.PAUSED) and probe.state.t > 0.5, 20,
+               "a fresh run going")
+    assert probe.params()["gains"].get("K_D", 10.0) == 10.0  # the last stable gains came back
+    t0 = probe.pose()[0]
+    time.sleep(1.0)
+    assert probe.pose()[0] > t0 and not probe.state.flags & wire.DIVERGED
+
+
+def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_path):
+    _, probe, _, _ = served
+    assert probe.params()["path"]["kind"] == "points"
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_download(timeout=20_000) as dl:
+        page.get_by_role("button", name="Save scenario (TOML)").click()
+    saved = tmp_path / "saved.toml"
+    dl.value.save_as(saved)
+    import tomllib
+    raw = tomllib.loads(saved.read_text())
+    assert raw["path"]["kind"] == "points" and len(raw["path"]["points"]) == 8
+    with page.expect_download(timeout=20_000) as dl:
+        page.get_by_role("button", name="CSV").click()
+    csv = tmp_path / "run.csv"
+    dl.value.save_as(csv)
+    head = csv.read_text().splitlines()
+    assert head[0].startswith("t,theta_ref,v_ref,h,") and len(head) > 10
+    raw["gains"]["K_tran"] = 0.77
+    raw["path"] = {"kind": "circle", "radius": 3.0, "center": [0.0, 0.0]}
+    import tomli_w
+    mine = tmp_path / "mine.toml"
+    mine.write_text(tomli_w.dumps(raw))
+    with page.expect_file_chooser(timeout=20_000) as fc:
+        page.get_by_role("button", name="Load scenario (TOML)").click()
+    fc.value.set_files(str(mine))
+    probe.wait(lambda: probe.params()["path"].get("radius") == 3.0, 20, "the loaded scenario's path")
+    assert probe.params()["gains"]["K_tran"] == 0.77
+    probe.wait(lambda: probe.state.t < 5.0, 10, "the reset that loading does")
+
+
+def test_server_survives_garbage_from_the_network(served, page):
+    url, probe, proc, _ = served
+    probe.session.put(probe.keys.events, b"\xff not json")
+    probe.session.put(probe.keys.state, b"SV garbage")
+    r = request(probe.session, probe.keys.params, {"set": {"robot.N": "ten"}}, 3.0)
+    assert not r["ok"] and "robot" in r["error"]
+    time.sleep(1.0)
+    assert proc.poll() is None
+    t0 = probe.pose()[0]
+    time.sleep(1.0)
+    assert probe.pose()[0] > t0

@@ -1,0 +1,286 @@
+"""Plant and controller as real processes over real Zenoh sessions on loopback."""
+import contextlib
+import json
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from snakevhc.app.link import wire
+from snakevhc.app.runtime.simulation import Simulation
+from snakevhc.control.controller import Controller
+from snakevhc.sim.plant import Plant
+from snakevhc.app.link.params import request
+from support.procs import ProcessGroup, free_port
+from snakevhc.app.scenario import load_scenario
+from snakevhc.app.link.zenoh.session import open_session
+
+NEAR = ["initial.p=[-2.5, 0.0]"]  # |h(0)| = 2.25, settles in ~20 s in process
+
+
+@contextlib.contextmanager
+def nodes(tmp_path):
+    """spawn(name, *cli_args) starts `snakevhc ...` as a process; all are killed on exit."""
+    group = ProcessGroup(tmp_path, tail=3000)
+    try:
+        yield group.spawn
+    finally:
+        group.close()
+
+
+def wait_exit(p, timeout):
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{p.name} did not finish within {timeout} s")
+
+
+def stop(p, timeout=10):
+    p.send_signal(signal.SIGTERM)
+    return wait_exit(p, timeout)
+
+
+def h_of(sc, x):
+    N = sc.robot.N
+    return float(sc.path.eval(np.asarray(x[N:N + 2]))[0])
+
+
+def in_process_h(sc, n):
+    s = Simulation(sc)
+    s.advance(n)
+    return h_of(sc, s.x)
+
+
+def test_lockstep_is_bit_identical_to_the_in_process_run(tmp_path):
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sc = load_scenario("paper-circle", ["noise.sigma_theta=0.02", "noise.sigma_p=0.005"])
+    with nodes(tmp_path) as spawn:
+        plant = spawn("plant", "plant", "paper-circle", "--set", "noise.sigma_theta=0.02", "--set",
+                      "noise.sigma_p=0.005", "--lockstep", "--duration", "3", "--listen", ep, "--record", "plant.npz")
+        spawn("controller", "controller", "paper-circle", "--set", "noise.sigma_theta=0.02", "--connect", ep)
+        assert wait_exit(plant, 90) == 0
+    d = np.load(tmp_path / "plant.npz")
+    n = len(d["t"])
+    assert n == 3000
+    # the same periods in one process: Plant.measure -> Controller.step -> Plant.apply
+    p, c = Plant(sc), Controller(sc)
+    U = np.empty((n, 9))
+    for k in range(n):
+        u, _ = c.step(p.measure(), p.t)
+        U[k] = p.apply(u)
+    assert d["u"].tobytes() == U.tobytes()
+    assert d["x"].tobytes() == p.x.tobytes()
+    s = Simulation(sc)
+    s.advance(n)
+    assert d["x"].tobytes() == s.x.tobytes()
+    assert not np.any(d["flags"] & wire.ESTOP)
+
+
+def test_lockstep_without_rates_estimates_them_and_converges(tmp_path):
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sc = load_scenario("paper-circle", NEAR)
+    with nodes(tmp_path) as spawn:
+        plant = spawn("plant", "plant", "paper-circle", "--set", NEAR[0], "--lockstep", "--no-rates",
+                      "--duration", "20", "--listen", ep, "--record", "plant.npz")
+        spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep)
+        assert wait_exit(plant, 120) == 0
+    d = np.load(tmp_path / "plant.npz")
+    h_end, h_ref = h_of(sc, d["x"]), in_process_h(sc, len(d["t"]))
+    assert abs(h_end) < 0.15 * 2.25, (h_end, h_ref)
+    assert abs(h_end - h_ref) < 0.15
+    assert not np.any(d["flags"] & wire.HAS_RATES)
+
+
+def _realtime(tmp_path, extra_plant=(), seconds=15.0):
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with nodes(tmp_path) as spawn:
+        plant = spawn("plant", "plant", "paper-circle", "--set", NEAR[0], "--duration", str(seconds),
+                      "--listen", ep, "--record", "plant.npz", *extra_plant)
+        ctl = spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep,
+                    "--record", "ctl.npz")
+        assert wait_exit(plant, seconds + 60) == 0
+        assert stop(ctl) == 0
+    return np.load(tmp_path / "plant.npz"), np.load(tmp_path / "ctl.npz")
+
+
+def test_realtime_loop_converges_on_the_circle(tmp_path):
+    sc = load_scenario("paper-circle", NEAR)
+    d, c = _realtime(tmp_path)
+    n = len(d["t"])
+    assert n == 15000
+    wall = d["wall"][-1] - d["wall"][0]
+    assert 14.0 < wall < 30.0  # it ran on the wall clock (overruns under load re-anchor the clock)
+    h_end, h_ref = h_of(sc, d["x"]), in_process_h(sc, n)
+    assert abs(h_end) < 0.4 * 2.25 and abs(h_end - h_ref) < 0.2, (h_end, h_ref)
+    st = json.loads(str(d["stats"]))
+    assert st["latency_samples"] > 0.5 * n and st["bad"] == 0
+    assert json.loads(str(c["stats"]))["periods"] > 0.5 * n
+    # torques follow the controller, never exceed the robot's limit
+    # (zero-torque periods are watchdog trips: this shared 2-core machine stalls processes for 10-60 ms)
+    assert np.all(np.isfinite(d["u"])) and np.mean(d["u_norm"] > 0) > 0.5
+
+
+def test_realtime_loop_converges_with_a_fifth_of_the_states_lost(tmp_path):
+    sc = load_scenario("paper-circle", NEAR)
+    d, c = _realtime(tmp_path, ["--drop-state", "0.2"])
+    n = len(d["t"])
+    cst = json.loads(str(c["stats"]))
+    assert 0.4 * n < cst["periods"] < 0.85 * n  # the controller really missed states (20 % dropped)
+    h_end, h_ref = h_of(sc, d["x"]), in_process_h(sc, n)
+    assert abs(h_end) < 0.4 * 2.25 and abs(h_end - h_ref) < 0.25, (h_end, h_ref)
+
+
+def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers(tmp_path):
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with nodes(tmp_path) as spawn:
+        plant = spawn("plant", "plant", "paper-circle", "--duration", "60", "--listen", ep, "--record", "plant.npz")
+        ctl = spawn("controller1", "controller", "paper-circle", "--connect", ep)
+        obs = open_session(connect=[ep])
+        try:
+            flags = []
+            obs.declare_subscriber(wire.keys().state, lambda s: flags.append(wire.decode_state(s.payload.to_bytes()).flags))
+            _wait(lambda: len(flags) > 1000 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 1 driving")
+            time.sleep(1.0)
+            t_kill = time.time()
+            ctl.send_signal(signal.SIGKILL)
+            ctl.wait(10)
+            _wait(lambda: flags[-1] & wire.WATCHDOG_TRIPPED, 5, "watchdog flag")
+            time.sleep(1.0)
+            t_restart = time.time()
+            spawn("controller2", "controller", "paper-circle", "--connect", ep)
+            _wait(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 2 driving")
+            t_driving = time.time()
+            time.sleep(1.5)
+        finally:
+            obs.close()
+        assert stop(plant) == 0
+    d = np.load(tmp_path / "plant.npz")
+    wall, un, fl = d["wall"], d["u_norm"], d["flags"]
+    after = (wall > t_kill) & (wall < t_restart)
+    pushing = after & (un > 0)
+    assert np.any(after & (un == 0))
+    assert not np.any(pushing) or wall[pushing].max() <= t_kill + 0.05 + 0.01, wall[pushing].max() - t_kill
+    assert np.all(fl[after & (un == 0)] & wire.WATCHDOG_TRIPPED)
+    e2 = d["cmd_epoch"][wall > t_driving]
+    assert np.mean(un[wall > t_driving] > 0) > 0.5  # controller 2 drives the robot again ...
+    assert len(set(e2[e2 > 0])) == 1 and not set(e2[e2 > 0]) & set(d["cmd_epoch"][wall < t_kill])  # ... as a new run
+    log = (tmp_path / "plant.log").read_text()
+    assert "watchdog" in log and "recovered" in log and "controller gone" in log
+
+
+def _wait(cond, timeout, what):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        try:
+            if cond():
+                return
+        except IndexError:
+            pass
+        time.sleep(0.02)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
+    """Malformed, NaN, duplicated and stale commands are dropped; e-stop latches until reset; params answer."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    k = wire.keys()
+    with nodes(tmp_path) as spawn:
+        plant = spawn("plant", "plant", "paper-circle", "--set", "robot.u_max=1.0", "--duration", "60",
+                      "--listen", ep, "--record", "plant.npz")
+        ctl = spawn("controller", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "5")
+        s = open_session(connect=[ep])
+        try:
+            states, tele = [], []
+
+            def on_state(x):
+                try:
+                    states.append(wire.decode_state(x.payload.to_bytes()))
+                except wire.WireError:
+                    pass  # our own injected garbage
+
+            s.declare_subscriber(k.state, on_state)
+            s.declare_subscriber(k.telemetry, lambda x: tele.append(wire.decode_telemetry(x.payload.to_bytes())))
+            _wait(lambda: len(tele) > 20, 60, "telemetry")
+            good = wire.encode_cmd(wire.CmdMsg(10**6, states[-1].seq, 0.0, np.full(9, 1.0), epoch=7))
+            bad = [b"", b"garbage", good[:-8], good[:2] + b"\x07" + good[3:],
+                   good[:40] + np.array([np.nan]).tobytes() + good[48:],
+                   good[:40] + np.array([np.inf]).tobytes() + good[48:],
+                   wire.encode_cmd(wire.CmdMsg(1, 0, 0.0, np.full(5, 1.0))),   # wrong joint count
+                   wire.encode_cmd(wire.CmdMsg(5, 1, 0.0, np.full(9, 99.0)))]  # stale state_seq
+            for b in bad * 5:
+                s.put(k.cmd, b)
+                s.put(k.state, b)  # the controller must shrug these off too
+            time.sleep(0.5)
+            _wait(lambda: tele[-1].values["bad_msgs"] >= 30, 10, "controller counting bad states")
+            assert ctl.poll() is None and plant.poll() is None
+            # params: get, set, refuse
+            r = request(s, k.params, {})
+            assert r["ok"] and r["scenario"]["path"]["kind"] == "circle"
+            r = request(s, k.params, {"set": {"gains.K_tran": 0.7}})
+            assert r["ok"] and r["scenario"]["gains"]["K_tran"] == 0.7
+            r = request(s, k.params, {"set": {"gains.K_tran": "fast"}})
+            assert not r["ok"] and "K_tran" in r["error"]
+            r = request(s, k.params, {"set": {"noise.sigma_theta": 0.01}})  # forwarded to the robot's sensors
+            assert r["ok"] and r["scenario"]["noise"]["sigma_theta"] == 0.01
+            _wait(lambda: "sensor noise set" in (tmp_path / "plant.log").read_text(), 10, "noise reaching the plant")
+            # e-stop latches: resume does not clear it, reset does
+            s.put(k.events, wire.encode_event("estop"))
+            _wait(lambda: states[-1].flags & wire.ESTOP, 5, "estop flag")
+            t_estop = time.time()
+            time.sleep(0.3)
+            s.put(k.events, wire.encode_event("resume"))
+            time.sleep(0.5)
+            assert states[-1].flags & wire.ESTOP
+            t_reset = time.time()
+            s.put(k.events, wire.encode_event("reset"))
+            _wait(lambda: not states[-1].flags & wire.ESTOP and states[-1].t > 0.5, 30, "reset")
+            time.sleep(0.5)
+        finally:
+            s.close()
+        assert stop(plant) == 0
+    d = np.load(tmp_path / "plant.npz")
+    st = json.loads(str(d["stats"]))
+    assert st["bad"] >= 5 * 7 - 5 and st["stale"] >= 1
+    # the robot saturates torques to its own limit (1 N m here) and says so
+    assert np.all(np.isfinite(d["u"])) and np.max(np.abs(d["u"])) == 1.0
+    assert np.any(d["flags"] & wire.SATURATED)
+    assert not np.any(np.all(np.isclose(d["u"], 99.0), axis=1))
+    wall = d["wall"]
+    held = (wall > t_estop + 0.01) & (wall < t_reset)
+    assert held.sum() > 300 and np.all(d["u_norm"][held] == 0) and np.all(d["flags"][held] & wire.ESTOP)
+    assert np.mean(d["u_norm"][wall > t_reset + 0.3] > 0) > 0.5
+
+
+def test_plant_and_controller_through_a_router_with_an_observer(tmp_path):
+    """`snakevhc router` between plant and controller (as on several machines); a peer observer sees both."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sc = load_scenario("paper-circle")
+    with nodes(tmp_path) as spawn:
+        spawn("router", "router", "--listen", ep)
+        ctl = spawn("controller", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "1")
+        obs = open_session(connect=[ep])
+        try:
+            tele = []
+            obs.declare_subscriber(wire.keys().telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
+            _wait(lambda: list(obs.liveliness().get(wire.keys().alive_controller, timeout=0.5)), 60,
+                  "the controller's liveliness token through the router")
+            plant = spawn("plant", "plant", "paper-circle", "--lockstep", "--duration", "2", "--connect", ep,
+                          "--record", "plant.npz")
+            assert wait_exit(plant, 90) == 0
+        finally:
+            obs.close()
+        stop(ctl)
+    d = np.load(tmp_path / "plant.npz")
+    s = Simulation(sc)
+    s.advance(len(d["t"]))
+    assert len(d["t"]) == 2000 and d["x"].tobytes() == s.x.tobytes()
+    assert len(tele) > 100 and tele[-1].values["state_seq"] > 1000
+    assert all(np.isfinite(tele[-1].values[k]) for k in ("h", "theta_ref", "v_ref", "lam", "phi0", "P3"))
