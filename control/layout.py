@@ -1,4 +1,8 @@
-"""Index names for the packed float64 arrays the compiled controller reads and writes."""
+"""Index names for the packed float64 arrays the compiled controller reads and writes.
+
+Only this module (and ``sim.layout`` for the plant side, ``app.runtime.fields`` for records)
+turns names into numeric positions; every other module indexes packed arrays by these names.
+"""
 
 # VHCParams.pack()
 CP_N, CP_M, CP_L, CP_J, CP_FK, CP_CT, CP_CN = range(7)
@@ -10,12 +14,19 @@ CP_PHI0, CP_PSI, CP_TDREF, CP_UMAX, CP_AW = range(23, 28)
 # PDParams.pack(N)
 PD_N, PD_KP, PD_KD, PD_KTH, PD_DELTA_LA, PD_ALPHA, PD_OMEGA, PD_DELTA, PD_UMAX = range(9)
 
-# compensator state (58)
-CS_LAM, CS_LAMDOT, CS_PHI0, CS_PHI0DOT = range(4)
+# compensator state (58), advanced by every controller kernel
+CS_NAMES = ("lam", "lam_dot", "phi0", "phi0_dot")
+CS_LAM, CS_LAMDOT, CS_PHI0, CS_PHI0DOT = range(len(CS_NAMES))
+CS_SIZE = len(CS_NAMES)
 
-# telemetry written by a controller step
+# telemetry slots written by a controller kernel (described in app.runtime.fields)
 TELE_NAMES = ("h", "theta_ref", "v_ref", "theta_N_err", "v_t", "v_n", "u_lam", "u_phi0",
               "psi3", "shape_err", "saturated", "end_passed")
 (T_H, T_THREF, T_VREF, T_THERR, T_VT, T_VN, T_ULAM, T_UPHI0, T_PSI3, T_SHAPE, T_SAT,
  T_END) = range(len(TELE_NAMES))
 TELE_SIZE = len(TELE_NAMES)
+
+
+def controller_workspace_size(N: int) -> int:
+    """Scratch floats every controller kernel may use (24 N + 16)."""
+    return 24 * N + 16

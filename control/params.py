@@ -6,7 +6,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from snakevhc.sim.params import check_int, check_real
+from snakevhc.sim.params import RobotParams, check_int, check_real
+
+_PAPER_ROBOT = RobotParams()  # Table I: the controller believes the paper's robot by default
 
 PHI0_PLACEMENTS = {"all": 0, "head": 1}
 PSI_EVAL = {"measured": 0, "manifold": 1}
@@ -64,14 +66,17 @@ class SpeedRule:
 
 @dataclass(frozen=True)
 class ModelBelief:
-    """The robot model the controller uses, which may differ from the plant (Test 3)."""
+    """The robot model the controller uses, which may differ from the plant (Test 3).
 
-    N: int = 10
-    m: float = 1.0
-    l: float = 0.07
-    J: float = 0.0016
-    c_t: float = 0.5
-    c_n: float = 3.0
+    Defaults: the plant's defaults (RobotParams(), Table I).
+    """
+
+    N: int = _PAPER_ROBOT.N
+    m: float = _PAPER_ROBOT.m
+    l: float = _PAPER_ROBOT.l
+    J: float = _PAPER_ROBOT.J
+    c_t: float = _PAPER_ROBOT.c_t
+    c_n: float = _PAPER_ROBOT.c_n
 
     def __post_init__(self):
         check_int("model.N", self.N, 2, 200)
@@ -107,12 +112,12 @@ class VHCParams:
 
     def __post_init__(self):
         if self.phi0 not in PHI0_PLACEMENTS:
-            raise ValueError(f"controller.phi0 must be one of {sorted(PHI0_PLACEMENTS)}, got {self.phi0!r}")
+            raise ValueError(f"vhc.phi0 must be one of {sorted(PHI0_PLACEMENTS)}, got {self.phi0!r}")
         if self.psi_eval not in PSI_EVAL:
-            raise ValueError(f"controller.psi_eval must be one of {sorted(PSI_EVAL)}, got {self.psi_eval!r}")
-        check_real("controller.u_max", self.u_max, 0.0, math.inf, lo_open=True, allow_inf=True)
+            raise ValueError(f"vhc.psi_eval must be one of {sorted(PSI_EVAL)}, got {self.psi_eval!r}")
+        check_real("vhc.u_max", self.u_max, 0.0, math.inf, lo_open=True, allow_inf=True)
 
-    def with_(self, **kw) -> "VHCParams":
+    def with_(self, **kw) -> VHCParams:
         """A validated copy with some fields changed."""
         return replace(self, **kw)
 

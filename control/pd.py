@@ -3,32 +3,53 @@ from __future__ import annotations
 
 import math
 
-from snakevhc.sim.jit import njit
-
 from snakevhc.control.layout import (
-    PD_ALPHA, PD_DELTA, PD_DELTA_LA, PD_KD, PD_KP, PD_KTH, PD_N, PD_OMEGA, PD_UMAX, T_END, T_H,
-    T_SAT, T_THERR, T_THREF, T_VT, T_VN,
+    CS_LAM,
+    CS_LAMDOT,
+    CS_PHI0,
+    PD_ALPHA,
+    PD_DELTA,
+    PD_DELTA_LA,
+    PD_KD,
+    PD_KP,
+    PD_KTH,
+    PD_N,
+    PD_OMEGA,
+    PD_UMAX,
+    T_END,
+    T_H,
+    T_SAT,
+    T_THERR,
+    T_THREF,
+    T_VN,
+    T_VT,
 )
-from snakevhc.control.paths.kernel import path_eval
+from snakevhc.control.paths.kernel import H_GX, H_GY, H_H, HV_SIZE, path_eval
 from snakevhc.control.stage3_guidance import wrap_angle
+from snakevhc.sim.jit import njit
 from snakevhc.sim.kernels import saturate
 
 
 @njit()
-def pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv):
+def pd_step(pp, th, thd, p, pdot, cs, t, T, path_kind, pdata, hint, u, tele, ws):
     """u_i = k_p (phi_ref,i - phi_i) - k_d phi_i_dot (64), phi_ref of (65), phi0 of (66)-(67).
+
+    The controller kernel signature (control.controller): pp = PDParams.pack(N); cs is set
+    to the gait's open-loop state at t: lam = omega t, lam_dot = omega, phi0 of (66)
+    (phi0_dot is not used and left as is); T is unused (no integrator).
 
     The line-of-sight reference (67) is taken along the path: theta_bar_ref =
     (path tangent) - atan(h / (|grad h| Delta)); on the paper's line h = p_y this is
     -atan(p_y / Delta).
     """
     N = int(pp[PD_N])
-    end = path_eval(kind, pdata, hint, p[0], p[1], hv)
-    gx = hv[1]
-    gy = hv[2]
+    hv = ws[0:HV_SIZE]
+    end = path_eval(path_kind, pdata, hint, p[0], p[1], hv)
+    gx = hv[H_GX]
+    gy = hv[H_GY]
     gn = math.sqrt(gx * gx + gy * gy)
     tangent = math.atan2(-gx, gy)
-    dist = hv[0] / gn
+    dist = hv[H_H] / gn
     thbar = 0.0
     for i in range(N):
         thbar += th[i]
@@ -44,11 +65,13 @@ def pd_step(pp, th, thd, p, pd, t, kind, pdata, hint, u, tele, hv):
     sN = math.sin(th[N - 1])
     for k in range(tele.shape[0]):
         tele[k] = 0.0
-    tele[T_H] = hv[0]
+    tele[T_H] = hv[H_H]
     tele[T_THREF] = thbar_ref
     tele[T_THERR] = err
-    tele[T_VT] = cN * pd[0] + sN * pd[1]
-    tele[T_VN] = -sN * pd[0] + cN * pd[1]
+    tele[T_VT] = cN * pdot[0] + sN * pdot[1]
+    tele[T_VN] = -sN * pdot[0] + cN * pdot[1]
     tele[T_SAT] = 1.0 if sat else 0.0
     tele[T_END] = 1.0 if end == 1 else 0.0
-    return phi0
+    cs[CS_LAM] = pp[PD_OMEGA] * t
+    cs[CS_LAMDOT] = pp[PD_OMEGA]
+    cs[CS_PHI0] = phi0

@@ -4,33 +4,69 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from snakevhc.sim.jit import njit
 
 from snakevhc.control.layout import (
-    CP_ALPHA, CP_AW, CP_CN, CP_CT, CP_DELTA, CP_EPS, CP_J, CP_K1, CP_K2, CP_KD, CP_KLAM, CP_KN,
-    CP_KP, CP_KZ, CP_L, CP_M, CP_N, CP_PHI0, CP_PSI, CP_TDREF, CP_UMAX, CS_LAM, CS_LAMDOT,
-    CS_PHI0, CS_PHI0DOT, T_END, T_H, T_PSI3, T_SAT, T_SHAPE, T_THERR, T_THREF, T_ULAM, T_UPHI0,
-    T_VN, T_VREF, T_VT, TELE_SIZE,
+    CP_ALPHA,
+    CP_AW,
+    CP_CN,
+    CP_CT,
+    CP_DELTA,
+    CP_EPS,
+    CP_J,
+    CP_K1,
+    CP_K2,
+    CP_KD,
+    CP_KLAM,
+    CP_KN,
+    CP_KP,
+    CP_KZ,
+    CP_L,
+    CP_M,
+    CP_N,
+    CP_PHI0,
+    CP_PSI,
+    CP_TDREF,
+    CP_UMAX,
+    CS_LAM,
+    CS_LAMDOT,
+    CS_PHI0,
+    CS_PHI0DOT,
+    T_END,
+    T_H,
+    T_PSI3,
+    T_SAT,
+    T_SHAPE,
+    T_THERR,
+    T_THREF,
+    T_ULAM,
+    T_UPHI0,
+    T_VN,
+    T_VREF,
+    T_VT,
+    controller_workspace_size,
 )
 from snakevhc.control.paths.kernel import path_eval
 from snakevhc.control.stage1_body_shape import gait_terms, joint_torques, mass_times_e
 from snakevhc.control.stage2_head_angle import psi3, u_phi0
 from snakevhc.control.stage2_speed import psi4_times, psi_times, u_lambda
 from snakevhc.control.stage3_guidance import guidance, wrap_angle
+from snakevhc.sim.jit import njit
 from snakevhc.sim.kernels import relative_link_velocities, saturate, viscous_force
 
 
 def controller_workspace(N: int) -> np.ndarray:
-    """Scratch memory for :func:`vhc_step` (24 N floats)."""
-    return np.zeros(24 * N + 16)
+    """Scratch memory for any controller kernel (layout.controller_workspace_size floats)."""
+    return np.zeros(controller_workspace_size(N))
 
 
 @njit()
-def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
+def vhc_step(cp, th, thd, p, pdot, cs, t, T, path_kind, pdata, hint, u, tele, ws):
     """One control period of (57)-(63) from reconstructed measurements.
 
-    cp: VHCParams.pack(); th, thd (N): link angles and rates; p, pd (2): CM position and
-    velocity; cs = [lam, lam_dot, phi0, phi0_dot] is advanced in place over T (58) with
+    The controller kernel signature (control.controller). cp: VHCParams.pack(); th, thd (N):
+    link angles and rates; p, pdot (2): CM position and velocity; t: time of the measurement
+    (unused: the law is time-invariant); cs = [lam, lam_dot, phi0, phi0_dot] is advanced in
+    place over T (58) with
     u_lam, u_phi0 held; u (N-1) receives the torques (saturated to cp's u_max); tele
     (TELE_SIZE) receives the telemetry of layout.TELE_NAMES.
     """
@@ -75,8 +111,8 @@ def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
         Hb[i] = (1.0 if i < N - 1 else 0.0) if head_only else float(N - 1 - i)
 
     # ---- stage 3: guidance mu(p) (61)-(63)
-    end = path_eval(kind, pdata, hint, p[0], p[1], hv)
-    theta_ref, v_ref, dthref_pd, dvref_pd, _, _ = guidance(cp, hv, pd[0], pd[1])
+    end = path_eval(path_kind, pdata, hint, p[0], p[1], hv)
+    theta_ref, v_ref, dthref_pd, dvref_pd, _, _ = guidance(cp, hv, pdot[0], pdot[1])
 
     # ---- stage 2A: head angle (59)
     thN = th[N - 1]
@@ -105,10 +141,10 @@ def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
     # ---- stage 2B: speed (60)
     cN = math.cos(thN)
     sN = math.sin(thN)
-    vt = cN * pd[0] + sN * pd[1]
-    vn = -sN * pd[0] + cN * pd[1]
+    vt = cN * pdot[0] + sN * pdot[1]
+    vn = -sN * pdot[0] + cN * pdot[1]
     iNm = 1.0 / (N * m)
-    p4x, p4y = psi4_times(ct, cn, cm, sm, pd[0], pd[1])
+    p4x, p4y = psi4_times(ct, cn, cm, sm, pdot[0], pdot[1])
     p5x, p5y = psi_times(l, ct, cn, cm, sm, ones, vx, vy)
     p7x, p7y = psi_times(l, ct, cn, cm, sm, Hb, vx, vy)
     acc = 0.0
@@ -134,7 +170,7 @@ def vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws):
         err2 += e_pos * e_pos
         a[i] = ddPhi * lamd * lamd + dPhi * ulam + bi * uphi0 - KP * e_pos - KD * e_vel
     # friction the controller believes in, at the measured state
-    _friction_belief(l, ct, cn, c, s, thd, pd[0], pd[1], fx, fy, vx, vy)
+    _friction_belief(l, ct, cn, c, s, thd, pdot[0], pdot[1], fx, fy, vx, vy)
     if cp[CP_PSI] != 0.0:
         mass_times_e(m, l, J, c, s, Me, zeros, ones, ax, ay)
     joint_torques(m, l, J, c, s, thd, fx, fy, a, Me, u, w, tau, ax, ay)

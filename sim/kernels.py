@@ -14,9 +14,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from snakevhc.sim.jit import njit
 
-RP_N, RP_M, RP_L, RP_J, RP_FK, RP_CT, RP_CN, RP_MUT, RP_MUN, RP_G, RP_VEPS, RP_UMAX = range(12)
+from snakevhc.sim.jit import njit
+from snakevhc.sim.layout import (  # noqa: E402,F401 - the packed layout lives in sim.layout
+    RP_CN,
+    RP_CT,
+    RP_FK,
+    RP_G,
+    RP_J,
+    RP_L,
+    RP_M,
+    RP_MUN,
+    RP_MUT,
+    RP_N,
+    RP_UMAX,
+    RP_VEPS,
+)
 
 
 @njit(inline="always")
@@ -117,7 +130,6 @@ def accelerations(rp, x, u, dx, ws):
     # forward elimination; blocks are symmetric 2x2: (a, b; b, d)
     pa = 0.0
     pb = 0.0
-    pd = 0.0  # previous C' entries (general 2x2: c00 c01 c10 c11)
     c00 = 0.0
     c01 = 0.0
     c10 = 0.0
@@ -226,9 +238,14 @@ def rk4_period(rp, x, u, T, n_sub, ws):
             x[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
+def workspace_size(N: int) -> int:
+    """Floats of scratch ``accelerations`` and ``rk4_period`` need."""
+    return 20 * N + 5 * (2 * N + 4) + 16
+
+
 def workspace(N: int) -> np.ndarray:
     """A workspace large enough for ``accelerations`` and ``rk4_period``."""
-    return np.zeros(20 * N + 5 * (2 * N + 4) + 16)
+    return np.zeros(workspace_size(N))
 
 
 @njit()

@@ -68,8 +68,8 @@ def check_real(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False,
     lo_ok = v > lo if lo_open else v >= lo
     hi_ok = v < hi if hi_open else v <= hi
     if not (lo_ok and hi_ok):
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
+        lb = "(" if lo_open or (math.isinf(lo) and not allow_inf) else "["
+        rb = ")" if hi_open or (math.isinf(hi) and not allow_inf) else "]"
         raise ValueError(f"{name} must be in {lb}{lo}, {hi}{rb}, got {v!r}")
     return v
 

@@ -4,13 +4,16 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
+import tempfile
 import time
+import zipfile
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.fields import CSV_HEADER, RECORD_FIELDS
 from snakevhc.app.runtime.simulation import simulate
 from snakevhc.app.scenario import ScenarioError, load_scenario
 
@@ -48,36 +51,76 @@ def result_dict(res) -> dict:
     d.update(window_s=None if m is None else list(m.window_s), sim_s=res.t_stop, wall_s=res.wall_s,
              status="ok" if res.ok else "diverged", message=res.message,
              scenario=res.scenario.name, h_units=res.scenario.path.h_units)
-    if res.records.shape[0] and res.records[:, REC_NAMES.index("end_passed")].any():
-        i = int(np.argmax(res.records[:, REC_NAMES.index("end_passed")] > 0))
-        d["end_passed_at_s"] = float(res.records[i, 0])
+    if res.end_passed_at is not None:
+        d["end_passed_at_s"] = res.end_passed_at
     return d
 
 
-def write_records(path: str, res, every: int):
-    """Write the run's per-period records (every ``every``-th) to .npz or .csv."""
-    rec = res.records[::max(1, every)]
-    if path.endswith(".npz"):
-        np.savez_compressed(path, columns=np.array(REC_NAMES), records=rec,
-                            scenario_toml=np.array(res.scenario.to_toml()),
-                            metrics=np.array(json.dumps(result_dict(res))))
-    elif path.endswith(".csv"):
-        np.savetxt(path, rec, delimiter=",", header=",".join(REC_NAMES), comments="", fmt="%.10g")
-    else:
-        raise ScenarioError(f"--out must end in .npz or .csv, got {path!r}")
+class RecordWriter:
+    """Streams every K-th record row (counted from t = 0) to a .csv or .npz file as the run goes.
+
+    The file is opened before the run (a bad path fails at once); an .npz is assembled at
+    close() from a temporary raw file, so memory stays bounded whatever the run's length.
+    """
+
+    def __init__(self, path: str, every: int):
+        if not path.endswith((".npz", ".csv")):
+            raise ScenarioError(f"--out must end in .npz or .csv, got {path!r}")
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ScenarioError(f"--every must be an integer >= 1, got {every!r}")
+        self.path, self.every, self.k, self.rows = path, every, 0, 0
+        try:
+            self.fh = open(path, "w" if path.endswith(".csv") else "wb")
+        except OSError as exc:
+            raise ScenarioError(f"--out {path!r}: cannot write: {exc.strerror or exc}") from None
+        if path.endswith(".csv"):
+            self.fh.write(CSV_HEADER + "\n")
+            self.tmp = None
+        else:
+            self.tmp = tempfile.TemporaryFile()
+
+    def __call__(self, rec: np.ndarray) -> None:
+        kept = rec[(-self.k) % self.every::self.every]
+        self.k += len(rec)
+        self.rows += len(kept)
+        if self.tmp is None:
+            np.savetxt(self.fh, kept, delimiter=",", fmt="%.10g")
+        else:
+            self.tmp.write(np.ascontiguousarray(kept, "<f8").tobytes())
+
+    def close(self, res) -> None:
+        """Finish the file (for .npz: columns, records, scenario_toml, metrics)."""
+        if self.tmp is None:
+            self.fh.close()
+            return
+        with zipfile.ZipFile(self.fh, "w", zipfile.ZIP_DEFLATED) as zf:
+            with zf.open("records.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array_header_2_0(
+                    f, {"descr": "<f8", "fortran_order": False, "shape": (self.rows, len(RECORD_FIELDS))})
+                self.tmp.seek(0)
+                shutil.copyfileobj(self.tmp, f, 1 << 20)
+            for name, arr in (("columns", np.array(RECORD_FIELDS)), ("scenario_toml", np.array(res.scenario.to_toml())),
+                              ("metrics", np.array(json.dumps(result_dict(res))))):
+                with zf.open(f"{name}.npy", "w") as f:
+                    np.lib.format.write_array(f, arr, allow_pickle=False)
+        self.tmp.close()
+        self.fh.close()
 
 
 def cmd_run(args) -> int:
     """``snakevhc run SCENARIO``."""
     sc = load_scenario(args.scenario, args.overrides)
-    if args.out and not args.out.endswith((".npz", ".csv")):
-        raise ScenarioError(f"--out must end in .npz or .csv, got {args.out!r}")
+    writer = RecordWriter(args.out, args.every) if args.out else None
+    if not args.out and (isinstance(args.every, bool) or args.every < 1):
+        raise ScenarioError(f"--every must be an integer >= 1, got {args.every!r}")
     bar = ProgressBar(sc.name)
-    res = simulate(sc, progress=bar)
-    bar.close()
+    try:
+        res = simulate(sc, progress=bar, keep_every=None, on_chunk=writer)
+    finally:
+        bar.close()
+    if writer:
+        writer.close(res)
     d = result_dict(res)
-    if args.out:
-        write_records(args.out, res, args.every)
     if args.json:
         print(json.dumps(d))
     else:
@@ -135,8 +178,8 @@ def _one(job):
     name, overrides, seed, duration = job
     ov = list(overrides) + [f"seed={seed}"]
     if duration is not None:
-        ov += [f"duration={duration}", f"window_start={duration / 2}"]
-    res = simulate(load_scenario(name, ov))
+        ov += [f"duration={duration}"]
+    res = simulate(load_scenario(name, ov), keep_every=None)
     m = res.metrics
     return (m.P1, m.P2, m.P3, m.P4, res.ok)
 

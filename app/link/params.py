@@ -18,6 +18,7 @@ import json
 import math
 import threading
 
+from snakevhc.app.link.wire import to_json_number
 from snakevhc.app.scenario import ScenarioError
 
 SETTABLE = ("gains", "gait", "speed_rule", "model", "vhc", "pd", "path", "noise", "limits")
@@ -30,8 +31,8 @@ def _jsonable(v):
         return {str(k): _jsonable(x) for k, x in v.items() if x is not None}
     if isinstance(v, (list, tuple)):
         return [_jsonable(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return 1e300 if v > 0 else -1e300 if v < 0 else None
+    if isinstance(v, float):
+        return to_json_number(v)
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):
         return _jsonable(v.item())
     return v

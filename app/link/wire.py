@@ -60,14 +60,29 @@ CTRL_STALE = 1 << 0          # state is stale: not commanding
 CTRL_ESTIMATED_RATES = 1 << 1  # rates estimated by the filtered derivative
 CTRL_FLAGS_MASK = 0x03
 
-# telemetry fields of schema 1, in payload order
-TELEMETRY_FIELDS = (
-    "theta_ref", "v_ref", "h", "lam", "lam_dot", "phi0", "phi0_dot", "theta_N_err", "v_t", "v_n",
-    "u_norm", "u_absmax", "u_lam", "u_phi0", "shape_err", "saturated", "end_passed",
-    "px", "py", "theta_N", "state_seq", "state_age", "latency", "bad_msgs", "missed",
-    "P1", "P2", "P3", "P4",
-)
+# telemetry fields, in payload order: schema 1's 29, then appended ones (app.runtime.fields)
+from snakevhc.app.runtime.fields import TELEMETRY_FIELDS  # noqa: E402
+
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
+
+# JSON has no infinity: +-inf travel as +-JSON_INF (params, scenario TOML, dashboards)
+JSON_INF = 1e300
+
+
+def to_json_number(v):
+    """A float for JSON/TOML: +-inf as +-JSON_INF, NaN as None, anything else unchanged."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else (JSON_INF if v > 0 else -JSON_INF)
+    return v
+
+
+def from_json_number(v):
+    """The inverse of to_json_number: +-JSON_INF (or beyond) back to +-inf, None to NaN."""
+    if v is None:
+        return math.nan
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) >= JSON_INF:
+        return math.inf if v > 0 else -math.inf
+    return v
 
 EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise": {...}}}
 MAX_EVENT_BYTES = 4096

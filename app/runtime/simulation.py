@@ -1,9 +1,12 @@
 """The simulation loop: plant and controller in one process, advanced by the compiled period.
 
-``Simulation`` runs the compiled loop in chunks (headless runs, the dashboard's local
-loop). ``sim.plant.Plant`` and ``control.controller.Controller`` are the same computation
-split where a wire can go between them (Zenoh nodes): Plant.measure -> Controller.step ->
-Plant.apply gives bit-identical results to ``Simulation``.
+``Simulation`` runs the compiled period (app.runtime.engine) in chunks: headless runs and
+the dashboard's local loop. ``sim.plant.Plant`` and ``control.controller.Controller`` are the
+same computation split where a wire can go between them (Zenoh nodes): Plant.measure ->
+Controller.step -> Plant.apply gives bit-identical results to ``Simulation``.
+
+A run streams its metrics chunk by chunk (control.metrics.StreamingMetrics) and keeps
+records only as asked, so its memory does not grow with its duration.
 """
 from __future__ import annotations
 
@@ -12,23 +15,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snakevhc.control.controller import CTRL_PD, CTRL_VHC
-from snakevhc.app.runtime.engine import (
-    REC, REC_SIZE, STATUS_OK, STATUS_TEXT, engine_buffers, run_periods,
-)
-from snakevhc.sim.noise import noise_source
+from snakevhc.app.runtime.engine import engine_buffers, run_periods
+from snakevhc.app.runtime.fields import REC, REC_SIZE
+from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT, limits_array
 from snakevhc.app.scenario import Scenario
-from snakevhc.control.metrics import Metrics, compute_metrics
+from snakevhc.control.controller import controller_spec
+from snakevhc.control.metrics import Metrics, StreamingMetrics
 from snakevhc.control.paths import HINT_SIZE
+from snakevhc.sim.noise import noise_source
 
-
-def _limits(sc: Scenario):
-    return np.array([sc.limits.lam_dot_max, sc.limits.phi0_max])
+DEFAULT_CHUNK = 10000
 
 
 @dataclass
 class RunResult:
-    """A finished (or stopped) run: per-period records, status and metrics."""
+    """A finished (or stopped) run: status, metrics, and the records that were kept."""
 
     scenario: Scenario
     records: np.ndarray
@@ -36,6 +37,8 @@ class RunResult:
     t_stop: float
     wall_s: float
     metrics: Metrics | None
+    end_passed_at: float | None = None
+    keep_every: int | None = 1
 
     @property
     def ok(self) -> bool:
@@ -52,27 +55,31 @@ class RunResult:
 
 
 class Simulation:
-    """Plant and controller in one process, advanced by the compiled loop."""
+    """Plant and controller in one process, advanced by the compiled period."""
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        sc = scenario
-        self.N = sc.robot.N
-        self.x, self.cs = sc.initial_arrays()
+        self.N = scenario.robot.N
+        self.x, self.cs = scenario.initial_arrays()
         self.k = 0
-        self.rp = sc.robot.pack()
-        self.cp = sc.vhc.pack()
-        self.pp = sc.pd.pack(self.N)
-        self.ctrl_kind = CTRL_VHC if sc.controller == "vhc" else CTRL_PD
-        self.path = sc.path
-        self.pdata = sc.path.data()
         self.hint = np.zeros(HINT_SIZE)
         self.hint_true = np.zeros(HINT_SIZE)
-        self.noise = noise_source(sc)
+        self.noise = noise_source(scenario)
         self.buf = engine_buffers(self.N)
-        self.limits = _limits(sc)
         self.status = STATUS_OK
         self.last_record = np.zeros(REC_SIZE)
+        self._install(scenario)
+
+    def _install(self, sc: Scenario) -> None:
+        spec = controller_spec(sc.controller)
+        self.scenario = sc
+        self.rp = sc.robot.pack()
+        self.ctrl_id = spec.ctrl_id
+        self.cp = spec.pack(sc)
+        self.l_ctrl = sc.vhc.model.l
+        self.path = sc.path
+        self.pdata = sc.path.data()
+        self.limits = limits_array(sc)
 
     @property
     def t(self) -> float:
@@ -86,74 +93,89 @@ class Simulation:
         old = self.scenario
         if scenario.robot.N != old.robot.N or scenario.control_period != old.control_period:
             raise ValueError("robot.N and control_period apply on reset only")
-        self.scenario = scenario
-        self.rp = scenario.robot.pack()
-        self.cp = scenario.vhc.pack()
-        self.pp = scenario.pd.pack(self.N)
-        self.ctrl_kind = CTRL_VHC if scenario.controller == "vhc" else CTRL_PD
+        self._install(scenario)
         if scenario.path != old.path:
-            self.path = scenario.path
-            self.pdata = scenario.path.data()
             self.hint[:] = 0.0
             self.hint_true[:] = 0.0
         if scenario.noise != old.noise or scenario.seed != old.seed:
             # fresh streams, indexed so that they start at the current period
             self.noise = noise_source(scenario, start_period=self.k)
-        self.limits = _limits(scenario)
 
     def reset(self, scenario: Scenario | None = None) -> None:
         """Back to t = 0 with the given (or current) scenario."""
         self.__init__(scenario or self.scenario)
 
-    def advance(self, n: int) -> np.ndarray:
-        """Run n periods; returns their records (fewer rows if the run stopped)."""
-        if self.status != STATUS_OK:
+    def advance(self, n: int, estop: bool = False) -> np.ndarray:
+        """Run n periods; returns their records (fewer rows if the run stopped).
+
+        estop: zero torque applied and compensators held, for these n periods.
+        """
+        if self.status != STATUS_OK or n <= 0:
             return np.zeros((0, REC_SIZE))
         sc = self.scenario
         rec = np.empty((n, REC_SIZE))
         noise = self.noise.block(self.k, n)
-        status, done = run_periods(self.rp, self.x, self.ctrl_kind, self.cp, self.pp, self.cs,
+        status, done = run_periods(self.rp, self.x, self.ctrl_id, self.cp, self.cs, self.l_ctrl,
                                    self.path.kind, self.pdata, self.hint, self.hint_true,
                                    sc.control_period, sc.substeps, self.k, n, noise, self.limits,
-                                   rec, **self.buf)
+                                   bool(estop), rec, **self.buf)
         self.k += int(done)
         self.status = int(status)
         if done:
             self.last_record = rec[done - 1].copy()
         return rec[:done]
 
-    def run(self, progress=None, chunk: int = 10000) -> RunResult:
-        """Run to the scenario's duration (or divergence); ``progress(fraction)`` per chunk."""
+    def run(self, progress=None, chunk: int = DEFAULT_CHUNK, on_chunk=None, keep_every: int | None = 1,
+            ) -> RunResult:
+        """Run to the scenario's duration (or divergence), streaming the metrics.
+
+        progress(fraction) and on_chunk(records) are called after each chunk; keep_every=K
+        keeps every K-th period's record (counted from t = 0) in the result, None keeps none.
+        """
         sc = self.scenario
+        if keep_every is not None and (isinstance(keep_every, bool) or int(keep_every) < 1):
+            raise ValueError(f"keep_every must be an integer >= 1 or None, got {keep_every!r}")
         total = sc.n_periods - self.k
-        out = np.empty((total, REC_SIZE))
-        i = 0
+        metrics = StreamingMetrics(sc.window)
+        kept = []
+        end_at = None
+        done = 0
         t0 = time.perf_counter()
-        while i < total and self.status == STATUS_OK:
-            n = min(chunk, total - i)
-            r = self.advance(n)
-            out[i:i + len(r)] = r
-            i += len(r)
+        while done < total and self.status == STATUS_OK:
+            k_first = self.k
+            r = self.advance(min(chunk, total - done))
+            if not len(r):
+                break
+            done += len(r)
+            metrics.add_chunk(r[:, REC["t"]], r[:, REC["h_true"]], r[:, REC["u_norm"]], r[:, REC["u_absmax"]],
+                              sc.path.distance(r[:, [REC["px"], REC["py"]]]))
+            if end_at is None:
+                ep = np.nonzero(r[:, REC["end_passed"]] > 0)[0]
+                if len(ep):
+                    end_at = float(r[ep[0], REC["t"]])
+            if keep_every is not None:
+                kept.append(r[(-k_first) % keep_every::keep_every].copy())
+            if on_chunk is not None:
+                on_chunk(r)
             if progress:
-                progress(i / total)
+                progress(done / total)
         wall = time.perf_counter() - t0
-        return finish(sc, out[:i], self.status, self.t, wall)
+        records = np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
+        return RunResult(sc, records, self.status, self.t, wall, metrics.metrics(), end_at, keep_every)
+
+
+def simulate(scenario: Scenario, progress=None, keep_every: int | None = 1, on_chunk=None) -> RunResult:
+    """Run a scenario headless from t = 0 (see ``Simulation.run``)."""
+    return Simulation(scenario).run(progress=progress, keep_every=keep_every, on_chunk=on_chunk)
 
 
 def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: float) -> RunResult:
-    """Wrap records in a RunResult with metrics (None if the run is empty)."""
-    metrics = None
+    """A RunResult with the metrics of records already in memory (None if there are none)."""
+    m = StreamingMetrics(sc.window)
     if len(rec):
-        P = rec[:, [REC["px"], REC["py"]]]
-        dist = sc.path.distance(P)
-        metrics = compute_metrics(rec[:, REC["t"]], rec[:, REC["h"]], rec[:, REC["u_norm"]],
-                                  rec[:, REC["u_absmax"]], dist, sc.window_start)
-    return RunResult(sc, rec, status, t_stop, wall, metrics)
+        m.add_chunk(rec[:, REC["t"]], rec[:, REC["h_true"]], rec[:, REC["u_norm"]], rec[:, REC["u_absmax"]],
+                    sc.path.distance(rec[:, [REC["px"], REC["py"]]]))
+    return RunResult(sc, rec, status, t_stop, wall, m.metrics())
 
 
-def simulate(scenario: Scenario, progress=None) -> RunResult:
-    """Run a scenario headless from t = 0."""
-    return Simulation(scenario).run(progress=progress)
-
-
-__all__ = ["Simulation", "RunResult", "simulate", "finish"]
+__all__ = ["Simulation", "RunResult", "simulate", "finish", "DEFAULT_CHUNK"]

@@ -4,19 +4,24 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path as FsPath
 
 import numpy as np
 import tomli_w
+import tomllib
 
+from snakevhc.app.link.wire import to_json_number
+from snakevhc.app.scenario.errors import ScenarioError
+from snakevhc.app.scenario.paths import PATH_BUILDERS, build_path
+from snakevhc.control.controller import CONTROLLERS
 from snakevhc.control.params import Gains, Gait, ModelBelief, PDParams, SpeedRule, VHCParams
+from snakevhc.control.paths import Path
 from snakevhc.sim.params import RobotParams, check_int, check_real
 
-from snakevhc.app.scenario.errors import ScenarioError
-from snakevhc.app.scenario.paths import build_path
+MIN_PERIODS = 10  # a run is at least this many control periods
+MAX_DURATION = 1e6  # [s]
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,11 @@ class Scenario:
     def n_periods(self) -> int:
         return int(round(self.duration / self.control_period))
 
+    @property
+    def window(self) -> float:
+        """Start of the P1/P4 metrics window [s]: window_start if set, else half the duration."""
+        return self.duration / 2.0 if self.window_start is None else self.window_start
+
     def initial_arrays(self):
         """(x0, cs0): plant state and compensator state at t = 0."""
         from snakevhc.sim.state import initial_state
@@ -123,7 +133,7 @@ class Scenario:
         """The scenario as a TOML document that loads back to the same scenario."""
         return tomli_w.dumps(_tomlable(self.raw))
 
-    def with_overrides(self, overrides) -> "Scenario":
+    def with_overrides(self, overrides) -> Scenario:
         """A new scenario with dotted ``key=value`` overrides (strings or a dict) applied."""
         raw = copy.deepcopy(self.raw)
         apply_overrides(raw, overrides)
@@ -206,7 +216,7 @@ def from_dict(raw: dict) -> Scenario:
     try:
         vhc = VHCParams(gait=gait, gains=gains, model=model, speed_rule=rule, **vd)
     except (TypeError, ValueError) as exc:
-        raise ScenarioError(str(exc).replace("controller.", "vhc.")) from None
+        raise ScenarioError(str(exc)) from None
     pd = _make(PDParams, "pd", _section(raw, "pd"))
     path = build_path(_section(raw, "path"))
     ini_raw = dict(_section(raw, "initial"))
@@ -226,16 +236,20 @@ def from_dict(raw: dict) -> Scenario:
     noise = _make(Noise, "noise", _section(raw, "noise"))
     limits = _make(Limits, "limits", _section(raw, "limits"))
     controller = raw.get("controller", "vhc")
-    if controller not in ("vhc", "pd"):
-        raise ScenarioError(f"controller must be 'vhc' or 'pd', got {controller!r}")
+    if controller not in CONTROLLERS:
+        raise ScenarioError(f"controller must be one of {', '.join(repr(c) for c in CONTROLLERS)}, "
+                            f"got {controller!r}")
     try:
-        duration = check_real("duration", raw.get("duration", 600.0), 0.0, 1e6, lo_open=True)
         Tc = check_real("control_period", raw.get("control_period", 1e-3), 1e-5, 0.1)
+        duration = check_real("duration", raw.get("duration", 600.0), MIN_PERIODS * Tc, MAX_DURATION)
         substeps = check_int("substeps", raw.get("substeps", 1), 1, 1000)
         seed = check_int("seed", raw.get("seed", 0), 0, 2**63 - 1)
         ws = raw.get("window_start")
         if ws is not None:
-            ws = check_real("window_start", ws, 0.0, duration, hi_open=True)
+            ws = check_real("window_start", ws, 0.0)
+            if ws >= duration:
+                raise ValueError(f"window_start ({ws:g} s) must be < duration ({duration:g} s): lower it "
+                                 f"(--set window_start=...) or leave it unset for the second half of the run")
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     name = raw.get("name", "scenario")
@@ -298,8 +312,18 @@ def apply_overrides(raw: dict, overrides) -> dict:
             if not isinstance(nxt, dict):
                 raise ScenarioError(f"cannot set {key!r}: {part!r} is not a table")
             d = nxt
+        if parts[-2:] == ["path", "kind"] and len(parts) == 2 and isinstance(d, dict) and d.get("kind") != value:
+            _drop_other_kind_keys(d, value)
         d[parts[-1]] = value
     return raw
+
+
+def _drop_other_kind_keys(path_table: dict, kind) -> None:
+    """A change of path.kind drops the keys the new kind does not accept (they belonged to the old)."""
+    if kind in PATH_BUILDERS:
+        keep = PATH_BUILDERS[kind][1]
+        for k in [k for k in path_table if k != "kind" and k not in keep]:
+            del path_table[k]
 
 
 def _split(o: str):
@@ -317,6 +341,6 @@ def _tomlable(v):
         return {k: _tomlable(x) for k, x in v.items() if x is not None}
     if isinstance(v, (list, tuple)):
         return [_tomlable(x) for x in v]
-    if isinstance(v, float) and math.isinf(v):
-        return 1e300 if v > 0 else -1e300
+    if isinstance(v, float):
+        return to_json_number(v)
     return v

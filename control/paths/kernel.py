@@ -1,13 +1,16 @@
 """Compiled evaluation of h, its gradient and Hessian for every path kind."""
 from __future__ import annotations
 
-from snakevhc.sim.jit import njit
-
 from snakevhc.control.paths.base import KIND_CIRCLE, KIND_ELLIPSE, KIND_LINE, KIND_SPLINE
 from snakevhc.control.paths.spline_kernel import spline_eval
+from snakevhc.sim.jit import njit
 
 # Size of the per-loop scratch array a path kernel may keep between calls (warm starts).
 HINT_SIZE = 8
+
+# path_eval's output: h, dh/dx, dh/dy, h_xx, h_xy, h_yy
+H_H, H_GX, H_GY, H_XX, H_XY, H_YY = range(6)
+HV_SIZE = 6
 
 
 @njit()

@@ -13,7 +13,7 @@ from snakevhc.sim import RobotParams, model
 def kernel_step(pr, path, th, thd, p, pd, cs, T=1e-3):
     N = pr.model.N
     u, cs2, tele = np.zeros(N - 1), cs.copy(), np.zeros(TELE_SIZE)
-    vhc_step(pr.pack(), th, thd, p, pd, cs2, path.kind, path.data(), np.zeros(HINT_SIZE), T, u, tele,
+    vhc_step(pr.pack(), th, thd, p, pd, cs2, 0.0, T, path.kind, path.data(), np.zeros(HINT_SIZE), u, tele,
              controller_workspace(N))
     return u, cs2, dict(zip(TELE_NAMES, tele))
 
@@ -75,5 +75,5 @@ def test_bad_gains_are_refused_with_the_field_name():
         Gains(eps=0.0)
     with pytest.raises(ValueError, match="gains.K_tran"):
         Gains(K_tran=float("inf"))
-    with pytest.raises(ValueError, match="controller.phi0"):
+    with pytest.raises(ValueError, match="vhc.phi0"):
         VHCParams(phi0="tail")

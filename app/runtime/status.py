@@ -1,0 +1,25 @@
+"""Why a run stopped: the status codes of the compiled engine and their texts, in one place."""
+
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_LAMDOT = 2
+STATUS_PHI0 = 3
+STATUS_TEXT = {
+    STATUS_OK: "ok",
+    STATUS_NONFINITE: "the plant state became non-finite",
+    STATUS_LAMDOT: "the speed compensator ran away (|lam_dot| above its limit)",
+    STATUS_PHI0: "the head-angle compensator ran away (|phi0| above its limit)",
+}
+
+# the engine's limits array: [limits.lam_dot_max, limits.phi0_max]
+LIM_LAMDOT, LIM_PHI0 = range(2)
+
+
+def limits_array(scenario):
+    """The engine's limits array of a scenario's [limits] table."""
+    import numpy as np
+    lim = scenario.limits
+    out = np.zeros(2)
+    out[LIM_LAMDOT] = lim.lam_dot_max
+    out[LIM_PHI0] = lim.phi0_max
+    return out

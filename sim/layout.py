@@ -1,0 +1,56 @@
+"""Index names for the plant's packed float64 arrays: RobotParams.pack(), the state x, noise rows.
+
+Only this module (with ``control.layout`` and ``app.runtime.fields``) turns names into numeric
+positions. State x = [theta (N), p (2), theta_dot (N), p_dot (2)] (sim.state); a noise row =
+[n_theta (N), n_p (2), n_y (2N + 4)] (sim.noise); a measurement y has 2N + 4 entries
+(sim.sensors).
+"""
+from __future__ import annotations
+
+from snakevhc.sim.jit import njit
+
+# RobotParams.pack()
+RP_N, RP_M, RP_L, RP_J, RP_FK, RP_CT, RP_CN, RP_MUT, RP_MUN, RP_G, RP_VEPS, RP_UMAX = range(12)
+
+# noise row offsets (n_theta at 0; the others depend on N)
+NOISE_THETA = 0
+
+
+def measurement_size(N: int) -> int:
+    """Length of a measurement vector y (sim.sensors)."""
+    return 2 * N + 4
+
+
+def state_size(N: int) -> int:
+    """Length of a plant state vector x."""
+    return 2 * N + 4
+
+
+@njit()
+def state_theta(x, N):
+    """View of the link angles theta (N) in x."""
+    return x[0:N]
+
+
+@njit()
+def state_p(x, N):
+    """View of the CM position p (2) in x."""
+    return x[N:N + 2]
+
+
+@njit()
+def noise_theta(row, N):
+    """View of the configuration noise on theta (N) in a noise row."""
+    return row[NOISE_THETA:NOISE_THETA + N]
+
+
+@njit()
+def noise_p(row, N):
+    """View of the configuration noise on p (2) in a noise row."""
+    return row[N:N + 2]
+
+
+@njit()
+def noise_y(row, N):
+    """View of the additive noise on the readings (2N + 4) in a noise row."""
+    return row[N + 2:3 * N + 6]
