@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from snakevhc.sim.layout import meas_config, meas_rates
+
 
 @dataclass(frozen=True)
 class RateFilter:
@@ -58,6 +60,6 @@ def rate_step(f: RateFilter, s: RateState | None, t: float, q) -> RateState:
 
 def fill_rates(f: RateFilter, s: RateState | None, t: float, y: np.ndarray, N: int):
     """Write estimated rates into measurement y (2N + 4) from its configuration part; returns the new state."""
-    s = rate_step(f, s, t, y[:N + 2])
-    y[N + 2:] = s.dq
+    s = rate_step(f, s, t, meas_config(y, N))
+    meas_rates(y, N)[:] = s.dq
     return s

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from snakevhc.control.params import VHCParams
+from snakevhc.control.paths.kernel import H_H
 from snakevhc.sim import model
 from snakevhc.sim.matrices import chain_matrices
 from snakevhc.sim.params import RobotParams
@@ -102,7 +103,8 @@ def vhc_reference(params: VHCParams, path, theta, theta_dot, p, p_dot, cs, T):
     Minv = np.linalg.inv(M)
     A = D @ Minv @ D.T
     rhs = (D @ Minv @ W @ theta_dot**2 - l * D @ Minv @ SCm.T @ fR + ddPhi * lam_dot**2 + dPhi * u_lam
-           + b * u_phi0 - k.K_P * (D @ theta - Phi - b * phi0) - k.K_D * (D @ theta_dot - dPhi * lam_dot - b * phi0_dot))
+           + b * u_phi0 - k.K_P * (D @ theta - Phi - b * phi0)
+           - k.K_D * (D @ theta_dot - dPhi * lam_dot - b * phi0_dot))
     u = np.linalg.solve(A, rhs)
 
     sat = bool(np.any(np.abs(u) > params.u_max))
@@ -110,6 +112,6 @@ def vhc_reference(params: VHCParams, path, theta, theta_dot, p, p_dot, cs, T):
     ul, up = (0.0, 0.0) if (sat and params.anti_windup) else (u_lam, u_phi0)
     cs_new = np.array([lam + T * lam_dot + 0.5 * T * T * ul, lam_dot + T * ul,
                        phi0 + T * phi0_dot + 0.5 * T * T * up, phi0_dot + T * up])
-    tele = dict(h=hv[0], theta_ref=theta_ref, v_ref=v_ref, theta_N_err=th_err, v_t=v_t, v_n=v_n,
+    tele = dict(h=hv[H_H], theta_ref=theta_ref, v_ref=v_ref, theta_N_err=th_err, v_t=v_t, v_n=v_n,
                 u_lam=u_lam, u_phi0=u_phi0, psi3=Psi3)
     return u, cs_new, tele

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import math
 
-from snakevhc.sim.jit import njit
-
 from snakevhc.control.layout import CP_HHI, CP_HLO, CP_KTRAN, CP_RULE, CP_V, CP_VFAR
+from snakevhc.control.paths.kernel import H_GX, H_GY, H_H, H_XX, H_XY, H_YY
+from snakevhc.sim.jit import njit
 
 
 @njit()
@@ -15,12 +15,12 @@ def guidance(cp, hv, pdx, pdy):
     hv = [h, h_x, h_y, h_xx, h_xy, h_yy]. Returns (theta_ref, v_ref,
     grad(theta_ref) . p_dot, grad(v_ref) . p_dot, mu_1, mu_2).
     """
-    h = hv[0]
-    gx = hv[1]
-    gy = hv[2]
-    hxx = hv[3]
-    hxy = hv[4]
-    hyy = hv[5]
+    h = hv[H_H]
+    gx = hv[H_GX]
+    gy = hv[H_GY]
+    hxx = hv[H_XX]
+    hxy = hv[H_XY]
+    hyy = hv[H_YY]
     K = cp[CP_KTRAN]
     v = cp[CP_V]
     n2 = gx * gx + gy * gy

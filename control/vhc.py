@@ -45,7 +45,7 @@ from snakevhc.control.layout import (
     T_VT,
     controller_workspace_size,
 )
-from snakevhc.control.paths.kernel import path_eval
+from snakevhc.control.paths.kernel import H_H, path_eval
 from snakevhc.control.stage1_body_shape import gait_terms, joint_torques, mass_times_e
 from snakevhc.control.stage2_head_angle import psi3, u_phi0
 from snakevhc.control.stage2_speed import psi4_times, psi_times, u_lambda
@@ -188,7 +188,7 @@ def vhc_step(cp, th, thd, p, pdot, cs, t, T, path_kind, pdata, hint, u, tele, ws
     cs[CS_PHI0] = phi0 + T * phi0d + 0.5 * T * T * up
     cs[CS_PHI0DOT] = phi0d + T * up
 
-    tele[T_H] = hv[0]
+    tele[T_H] = hv[H_H]
     tele[T_THREF] = theta_ref
     tele[T_VREF] = v_ref
     tele[T_THERR] = th_err

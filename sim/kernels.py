@@ -29,6 +29,9 @@ from snakevhc.sim.layout import (  # noqa: E402,F401 - the packed layout lives i
     RP_N,
     RP_UMAX,
     RP_VEPS,
+    state_p,
+    state_p_dot,
+    state_theta_dot,
 )
 
 
@@ -114,11 +117,12 @@ def accelerations(rp, x, u, dx, ws):
     hx = ws[13 * N:14 * N]
     hy = ws[14 * N:15 * N]
     theta = x[0:N]
-    thd = x[N + 2:2 * N + 2]
+    thd = state_theta_dot(x, N)
     for i in range(N):
         c[i] = math.cos(theta[i])
         s[i] = math.sin(theta[i])
-    link_friction(rp, c, s, thd, x[2 * N + 2], x[2 * N + 3], fx, fy, vx, vy)
+    pdot = state_p_dot(x, N)
+    link_friction(rp, c, s, thd, pdot[0], pdot[1], fx, fy, vx, vy)
     # D^T u
     for i in range(N):
         ui = u[i] if i < N - 1 else 0.0
@@ -206,10 +210,12 @@ def accelerations(rp, x, u, dx, ws):
         dx[N + 2 + i] = (tau[i] + l * (c[i] * (hy[i] + hym) - s[i] * (hx[i] + hxm))) / J
         sfx += fx[i]
         sfy += fy[i]
-    dx[N] = x[2 * N + 2]
-    dx[N + 1] = x[2 * N + 3]
-    dx[2 * N + 2] = sfx / (N * m)
-    dx[2 * N + 3] = sfy / (N * m)
+    d_p = state_p(dx, N)
+    d_p[0] = pdot[0]
+    d_p[1] = pdot[1]
+    d_pdot = state_p_dot(dx, N)
+    d_pdot[0] = sfx / (N * m)
+    d_pdot[1] = sfy / (N * m)
 
 
 @njit()

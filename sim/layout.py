@@ -39,6 +39,33 @@ def state_p(x, N):
 
 
 @njit()
+def state_theta_dot(x, N):
+    """View of the link angular rates theta_dot (N) in x."""
+    return x[N + 2:2 * N + 2]
+
+
+@njit()
+def state_p_dot(x, N):
+    """View of the CM velocity p_dot (2) in x."""
+    return x[2 * N + 2:2 * N + 4]
+
+
+def state_rates(x, N):
+    """View of the rates [theta_dot (N), p_dot (2)] in x (the derivative of its first half)."""
+    return x[N + 2:2 * N + 4]
+
+
+def meas_config(y, N):
+    """View of the configuration readings [phi (N-1), theta_N, head (2)] in a measurement y."""
+    return y[0:N + 2]
+
+
+def meas_rates(y, N):
+    """View of the rate readings [phi_dot (N-1), theta_N_dot, head_dot (2)] in a measurement y."""
+    return y[N + 2:2 * N + 4]
+
+
+@njit()
 def noise_theta(row, N):
     """View of the configuration noise on theta (N) in a noise row."""
     return row[NOISE_THETA:NOISE_THETA + N]

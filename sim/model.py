@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from snakevhc.sim.layout import state_rates
 from snakevhc.sim.matrices import chain_matrices
 from snakevhc.sim.params import RobotParams
 from snakevhc.sim.state import split_state
@@ -79,7 +80,7 @@ def rhs(x, u, rp: RobotParams):
     """dx/dt of the state x = [theta, p, theta_dot, p_dot]."""
     N = rp.N
     thdd, pdd = accelerations(x, u, rp)
-    return np.concatenate([x[N + 2:], thdd, pdd])
+    return np.concatenate([state_rates(x, N), thdd, pdd])
 
 
 def rk4_period(x, u, rp: RobotParams, T, n_sub=1):

@@ -47,7 +47,7 @@ class RobotParams:
         if self.friction not in FRICTION_KINDS:
             raise ValueError(f"robot.friction must be one of {sorted(FRICTION_KINDS)}, got {self.friction!r}")
 
-    def with_(self, **kw) -> "RobotParams":
+    def with_(self, **kw) -> RobotParams:
         """A copy with some fields changed (validated)."""
         return replace(self, **kw)
 

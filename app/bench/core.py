@@ -29,7 +29,7 @@ def _controller_loop(cp, th, thd, p, pd, cs0, kind, pdata, hint, T, u, tele, ws,
     cs = cs0.copy()
     for _ in range(reps):
         cs[:] = cs0
-        vhc_step(cp, th, thd, p, pd, cs, kind, pdata, hint, T, u, tele, ws)
+        vhc_step(cp, th, thd, p, pd, cs, 0.0, T, kind, pdata, hint, u, tele, ws)
     return u[0]
 
 
@@ -84,7 +84,7 @@ def bench_core(quick: bool = False) -> dict:
                             "numpy_period_us": numpy_us, "speedup_vs_numpy": numpy_us / period_us}
     out["period_growth_10_to_50"] = out["N"]["50"]["period_us"] / out["N"]["10"]["period_us"]
     # the paper's 600 s circle, warm (compiled) and cold (a fresh process with an empty JIT cache)
-    sc = load_scenario("paper-circle", ["duration=60", "window_start=30"] if quick else [])
+    sc = load_scenario("paper-circle", ["duration=60"] if quick else [])
     res = simulate(sc)
     out["loop600_s"] = res.wall_s * (600.0 / sc.duration)
     out["loop600_scaled_from_s"] = sc.duration

@@ -207,9 +207,9 @@ def reproduce(table: str, seeds: int = 10, jobs: int = 0, duration=None) -> dict
     out = {}
     for key in cases:
         rows = [r for r, o in zip(results, owner) if o == key]
-        arr = np.array([r[:4] for r in rows], float)
+        arr = np.array([p1_p4 for *p1_p4, _ in rows], float)
         out[key] = {"ours": [float(v) for v in arr.mean(axis=0)], "paper": list(paper[key]),
-                    "runs": len(rows), "all_ok": all(r[4] for r in rows)}
+                    "runs": len(rows), "all_ok": all(ok for *_, ok in rows)}
     return {"table": table, "results": out, "note": NOTES[table]}
 
 

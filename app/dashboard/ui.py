@@ -21,7 +21,7 @@ from snakevhc.app.link import wire
 from snakevhc.control.analysis import analyse, report_markdown
 from snakevhc.app.dashboard.drawing import DrawState, ground_hit
 from snakevhc.app.dashboard.observer import HIST_FIELDS
-from snakevhc.app.runtime.engine import STATUS_LAMDOT, STATUS_NONFINITE, STATUS_PHI0, STATUS_TEXT
+from snakevhc.app.runtime.status import STATUS_LAMDOT, STATUS_NONFINITE, STATUS_PHI0, STATUS_TEXT
 from snakevhc.app.link.params import SETTABLE
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.state import link_positions

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from snakevhc.app.runtime.engine import REC
+from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
 

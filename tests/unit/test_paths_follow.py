@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from snakevhc.app.runtime.engine import REC
+from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import ScenarioError, build_path, from_dict
 from snakevhc.control.paths import PointsPath, start_pose

@@ -82,3 +82,54 @@ def test_cli_divergence_exits_3_with_time_and_cause():
     d = json.loads(r.stdout)
     assert d["status"] == "diverged" and d["P1"] is None and d["sim_s"] < 600
     assert "diverged at t =" in r.stderr and "compensator" in r.stderr
+
+
+def test_window_follows_the_duration_unless_set():
+    sc = load_scenario("paper-circle", ["duration=5"])
+    assert sc.window_start is None and sc.window == 2.5
+    assert load_scenario("paper-circle", ["duration=5", "window_start=1"]).window == 1.0
+    with pytest.raises(ScenarioError, match=r"window_start \(150 s\) must be < duration"):
+        load_scenario("s-curve", ["duration=5"])
+
+
+def test_duration_is_at_least_ten_control_periods():
+    assert load_scenario("paper-circle", ["duration=0.01"]).n_periods == 10
+    with pytest.raises(ScenarioError, match=r"^duration must be in \[0\.01"):
+        load_scenario("paper-circle", ["duration=0.0001"])
+
+
+def test_path_kind_override_drops_the_other_kinds_keys():
+    sc = load_scenario("paper-circle", ["path.kind=line"])
+    assert sc.path.kind != load_scenario("paper-circle").path.kind and "radius" not in sc.raw["path"]
+    sc = load_scenario("paper-circle", ["path.kind=line", "path.heading=0.5"])
+    assert sc.raw["path"] == {"kind": "line", "heading": 0.5}
+
+
+def test_messages_name_the_toml_key_and_say_the_true_range():
+    with pytest.raises(ScenarioError, match=r"^vhc\.psi_eval must be one of"):
+        load_scenario("paper-circle", ["vhc.psi_eval='guess'"])
+    with pytest.raises(ScenarioError, match=r"robot\.J must be finite"):
+        load_scenario("paper-circle", ["robot.J=inf"])
+    with pytest.raises(ScenarioError, match=r"robot\.J must be in \(0\.0, inf\), got -1"):
+        load_scenario("paper-circle", ["robot.J=-1"])
+
+
+def test_cli_out_streams_every_kth_record_and_refuses_bad_every_or_path(tmp_path):
+    csv, npz = tmp_path / "r.csv", tmp_path / "r.npz"
+    r = cli("run", "paper-circle", "--set", "duration=1.5", "--out", str(csv), "--every", "7", "--json")
+    assert r.returncode == 0, r.stderr
+    lines = csv.read_text().splitlines()
+    from snakevhc.app.runtime.fields import CSV_HEADER, REC
+    assert lines[0] == CSV_HEADER and len(lines) == 1 + len(range(0, 1500, 7))
+    t = np.loadtxt(csv, delimiter=",", skiprows=1)[:, REC["t"]]
+    assert np.allclose(t, np.arange(0, 1500, 7) * 1e-3)
+    r = cli("run", "paper-circle", "--set", "duration=1.5", "--out", str(npz), "--every", "7", "--json")
+    assert r.returncode == 0, r.stderr
+    z = np.load(npz)
+    assert np.array_equal(z["records"][:, REC["t"]], np.arange(0, 1500, 7) * 1e-3) and list(z["columns"]) == CSV_HEADER.split(",")
+    assert json.loads(str(z["metrics"]))["P1"] == json.loads(r.stdout)["P1"]
+    for bad in ("0", "-3"):
+        r = cli("run", "paper-circle", "--set", "duration=1", "--every", bad)
+        assert r.returncode == 2 and "--every" in r.stderr and "Traceback" not in r.stderr
+    r = cli("run", "paper-circle", "--out", "/nonexistent/dir/x.csv")
+    assert r.returncode == 2 and "/nonexistent/dir/x.csv" in r.stderr and "Traceback" not in r.stderr

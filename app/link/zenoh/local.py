@@ -21,7 +21,8 @@ import time
 import numpy as np
 
 from snakevhc.app.link import wire
-from snakevhc.app.runtime.engine import REC, STATUS_OK, STATUS_TEXT
+from snakevhc.app.runtime.fields import REC
+from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.link.params import SETTABLE, ParamsService
 from snakevhc.app.scenario import ScenarioError, load_scenario
