@@ -1,0 +1,26 @@
+"""The numbered examples run as written (short durations)."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.mark.parametrize("script, args, expect", [
+    ("01_run_scenario.py", ["paper-circle", "4"], "P2 ="),
+    ("02_path_from_points.py", ["4"], "RMS distance"),
+])
+def test_example_runs(script, args, expect):
+    r = subprocess.run([sys.executable, str(EXAMPLES / script), *args], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert expect in r.stdout and "ok" in r.stdout
+
+
+def test_every_example_is_tested_and_documented():
+    scripts = sorted(p.name for p in EXAMPLES.glob("[0-9][0-9]_*.py"))
+    assert scripts == ["01_run_scenario.py", "02_path_from_points.py"]
+    for s in scripts:
+        assert (EXAMPLES / s).read_text().startswith('"""')
