@@ -10,9 +10,11 @@ which the kernel advances in place over T; path_kind, pdata, hint: the path (pat
 u (N-1): the torques out; tele (layout.TELE_SIZE): the telemetry slots out; ws: scratch of
 layout.controller_workspace_size(N) floats.
 
-Adding a controller: its parameters (a frozen dataclass with ``pack``), its kernel with the
-signature above, one ``ControllerSpec`` line in ``CONTROLLERS`` and one line in
-``controller_step`` (numba compiles the dispatch, so it is written out).
+Adding a controller NAME: its parameters (a frozen dataclass with ``pack``, validated in
+``__post_init__`` with messages naming ``NAME.<field>``; scenario files set them in the
+table [NAME]), its kernel with the signature above, one ``ControllerSpec`` line in
+``CONTROLLERS`` and one line in ``controller_step`` (numba compiles the dispatch, so it is
+written out).
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snakevhc.control.layout import CS_NAMES, TELE_NAMES, TELE_SIZE
+from snakevhc.control.params import PDParams
 from snakevhc.control.paths import HINT_SIZE
 from snakevhc.control.pd import pd_step
 from snakevhc.control.vhc import controller_workspace, vhc_step
@@ -48,11 +51,14 @@ class ControllerSpec:
     kernel: Callable
     pack: Callable  # scenario -> np.ndarray (the kernel's cp)
     description: str
+    params: type | None = None  # its parameters' dataclass, read from the TOML table [<name>]
 
 
 CONTROLLERS = {
+    # the VHC's parameters come from several tables ([gait], [gains], [model], [speed_rule], [vhc])
     "vhc": ControllerSpec(CTRL_VHC, vhc_step, lambda sc: sc.vhc.pack(), "VHC maneuvering controller (57)-(63)"),
-    "pd": ControllerSpec(CTRL_PD, pd_step, lambda sc: sc.pd.pack(sc.robot.N), "PD baseline (64)-(67)"),
+    "pd": ControllerSpec(CTRL_PD, pd_step, lambda sc: sc.controller_params["pd"].pack(sc.robot.N),
+                         "PD baseline (64)-(67)", PDParams),
 }
 
 

@@ -29,8 +29,8 @@ from snakevhc.sim.layout import (  # noqa: E402,F401 - the packed layout lives i
     RP_N,
     RP_UMAX,
     RP_VEPS,
-    state_p,
-    state_p_dot,
+    idx_p,
+    idx_p_dot,
     state_theta_dot,
 )
 
@@ -121,8 +121,8 @@ def accelerations(rp, x, u, dx, ws):
     for i in range(N):
         c[i] = math.cos(theta[i])
         s[i] = math.sin(theta[i])
-    pdot = state_p_dot(x, N)
-    link_friction(rp, c, s, thd, pdot[0], pdot[1], fx, fy, vx, vy)
+    ipd = idx_p_dot(N)
+    link_friction(rp, c, s, thd, x[ipd], x[ipd + 1], fx, fy, vx, vy)
     # D^T u
     for i in range(N):
         ui = u[i] if i < N - 1 else 0.0
@@ -210,12 +210,11 @@ def accelerations(rp, x, u, dx, ws):
         dx[N + 2 + i] = (tau[i] + l * (c[i] * (hy[i] + hym) - s[i] * (hx[i] + hxm))) / J
         sfx += fx[i]
         sfy += fy[i]
-    d_p = state_p(dx, N)
-    d_p[0] = pdot[0]
-    d_p[1] = pdot[1]
-    d_pdot = state_p_dot(dx, N)
-    d_pdot[0] = sfx / (N * m)
-    d_pdot[1] = sfy / (N * m)
+    ip = idx_p(N)
+    dx[ip] = x[ipd]
+    dx[ip + 1] = x[ipd + 1]
+    dx[ipd] = sfx / (N * m)
+    dx[ipd + 1] = sfy / (N * m)
 
 
 @njit()

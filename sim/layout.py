@@ -26,6 +26,24 @@ def state_size(N: int) -> int:
     return 2 * N + 4
 
 
+@njit(inline="always")
+def idx_p(N):
+    """Index of p_x in x (p_y follows)."""
+    return N
+
+
+@njit(inline="always")
+def idx_p_dot(N):
+    """Index of p_x_dot in x (p_y_dot follows)."""
+    return 2 * N + 2
+
+
+@njit(inline="always")
+def idx_theta_N(N):
+    """Index of the head link angle theta_N in x."""
+    return N - 1
+
+
 @njit()
 def state_theta(x, N):
     """View of the link angles theta (N) in x."""

@@ -39,17 +39,22 @@ from snakevhc.sim.kernels import rk4_period, saturate, workspace_size
 from snakevhc.sim.layout import (
     RP_L,
     RP_UMAX,
+    idx_p,
+    idx_theta_N,
     measurement_size,
     noise_p,
     noise_theta,
     noise_y,
-    state_p,
-    state_theta,
 )
 from snakevhc.sim.sensors import measure, reconstruct
 
 __all__ = ["run_periods", "engine_buffers", "STATUS_OK", "STATUS_NONFINITE", "STATUS_LAMDOT",
            "STATUS_PHI0", "STATUS_TEXT", "REC_SIZE"]
+
+
+# compile-time constants: which record column takes which telemetry slot / compensator
+_REC_TELE = REC_FROM_TELE
+_REC_CS = REC_FROM_CS
 
 
 def engine_buffers(N: int) -> dict:
@@ -60,14 +65,14 @@ def engine_buffers(N: int) -> dict:
         y=np.zeros(measurement_size(N)),
         th=np.zeros(N), thd=np.zeros(N), p=np.zeros(2), pdot=np.zeros(2),
         u=np.zeros(N - 1), ua=np.zeros(N - 1), tele=np.zeros(TELE_SIZE), hv=np.zeros(HV_SIZE),
-        cs_hold=np.zeros(CS_SIZE), rec_tele=REC_FROM_TELE, rec_cs=REC_FROM_CS,
+        cs_hold=np.zeros(CS_SIZE),
     )
 
 
 @njit()
 def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_true, T, n_sub, k0, n,
                 noise, limits, estop, rec, ws_plant, ws_ctrl, y, th, thd, p, pdot, u, ua, tele, hv,
-                cs_hold, rec_tele, rec_cs):
+                cs_hold):
     """Run n control periods from period index k0; returns (status, periods done).
 
     Each period: the sensors read x (sim.sensors.measure with the period's noise row
@@ -104,20 +109,20 @@ def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_tru
         for i in range(N - 1):
             unorm += ua[i] * ua[i]
             umax_abs = max(umax_abs, abs(ua[i]))
-        x_p = state_p(x, N)
-        path_eval(path_kind, pdata, hint_true, x_p[0], x_p[1], hv)
+        ip = idx_p(N)
+        path_eval(path_kind, pdata, hint_true, x[ip], x[ip + 1], hv)
         r = rec[k]
         r[R_T] = t
         r[R_HTRUE] = hv[H_H]
         r[R_UNORM] = math.sqrt(unorm)
         r[R_UABSMAX] = umax_abs
-        r[R_PX] = x_p[0]
-        r[R_PY] = x_p[1]
-        r[R_THETA_N] = state_theta(x, N)[N - 1]
-        for j in range(rec_tele.shape[0]):
-            r[rec_tele[j, 0]] = tele[rec_tele[j, 1]]
-        for j in range(rec_cs.shape[0]):
-            r[rec_cs[j, 0]] = cs[rec_cs[j, 1]]
+        r[R_PX] = x[ip]
+        r[R_PY] = x[ip + 1]
+        r[R_THETA_N] = x[idx_theta_N(N)]
+        for j in range(_REC_TELE.shape[0]):
+            r[_REC_TELE[j, 0]] = tele[_REC_TELE[j, 1]]
+        for j in range(_REC_CS.shape[0]):
+            r[_REC_CS[j, 0]] = cs[_REC_CS[j, 1]]
         rk4_period(rp, x, ua, T, n_sub, ws_plant)
         for i in range(x.shape[0]):
             if not math.isfinite(x[i]):

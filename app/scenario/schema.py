@@ -108,6 +108,7 @@ class Scenario:
     seed: int
     window_start: float | None
     description: str = ""
+    controller_params: dict = field(default_factory=dict, compare=False)  # name -> params of [name] tables
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -141,8 +142,8 @@ class Scenario:
 
 
 TOP_KEYS = {"name", "description", "duration", "control_period", "substeps", "controller", "seed",
-            "window_start", "robot", "gait", "gains", "speed_rule", "model", "vhc", "pd", "path",
-            "initial", "noise", "limits"}
+            "window_start", "robot", "gait", "gains", "speed_rule", "model", "vhc", "path",
+            "initial", "noise", "limits"} | set(CONTROLLERS)
 MODEL_KEYS = {"friction_scale", "m", "l", "J", "c_t", "c_n"}
 VHC_KEYS = {"phi0", "psi_eval", "theta_dot_ref", "u_max", "anti_windup"}
 
@@ -217,7 +218,9 @@ def from_dict(raw: dict) -> Scenario:
         vhc = VHCParams(gait=gait, gains=gains, model=model, speed_rule=rule, **vd)
     except (TypeError, ValueError) as exc:
         raise ScenarioError(str(exc)) from None
-    pd = _make(PDParams, "pd", _section(raw, "pd"))
+    ctrl_params = {name: _make(spec.params, name, _section(raw, name))
+                   for name, spec in CONTROLLERS.items() if spec.params is not None}
+    pd = ctrl_params["pd"]
     path = build_path(_section(raw, "path"))
     ini_raw = dict(_section(raw, "initial"))
     ini = _make(Initial, "initial", {})
@@ -257,7 +260,7 @@ def from_dict(raw: dict) -> Scenario:
         raise ScenarioError(f"name must be a string, got {name!r}")
     return Scenario(name=name, robot=robot, controller=controller, vhc=vhc, pd=pd, path=path,
                     initial=ini, noise=noise, limits=limits, duration=duration, control_period=Tc,
-                    substeps=substeps, seed=seed, window_start=ws,
+                    substeps=substeps, seed=seed, window_start=ws, controller_params=ctrl_params,
                     description=str(raw.get("description", "")), raw=raw)
 
 
