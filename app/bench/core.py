@@ -10,7 +10,6 @@ import tempfile
 import time
 
 import numpy as np
-from snakevhc.sim.jit import njit
 
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
@@ -19,7 +18,8 @@ from snakevhc.control.paths import HINT_SIZE
 from snakevhc.control.reference import vhc_reference
 from snakevhc.control.vhc import controller_workspace, vhc_step
 from snakevhc.sim import model
-from snakevhc.sim.sensors import reconstruct_np, measure_np
+from snakevhc.sim.jit import njit
+from snakevhc.sim.sensors import measure_np, reconstruct_np
 
 NS = (4, 10, 20, 50)
 

@@ -113,10 +113,20 @@ def records_to_telemetry(row) -> dict:
     return {n: float(row[REC[n]]) for n in TELEMETRY_FIELDS if n in REC}
 
 
+def markdown_table() -> str:
+    """The field table as Markdown (README: the --out columns, NPZ keys and telemetry fields)."""
+    rows = ["| field | unit | record / --out | telemetry | meaning |", "|---|---|---|---|---|"]
+    for f in FIELDS:
+        rows.append(f"| `{f.name}` | {f.unit} | {'yes' if f.record else '-'} | {'yes' if f.telemetry else '-'} "
+                    f"| {f.description} |")
+    return "\n".join(rows)
+
+
 def unit(name: str) -> str:
     """The unit of a field, for plot labels and headers."""
     return BY_NAME[name].unit
 
 
 __all__ = ["Field", "FIELDS", "BY_NAME", "RECORD_FIELDS", "REC", "REC_SIZE", "TELEMETRY_FIELDS",
-           "TELEMETRY_SIZE", "CSV_HEADER", "REC_FROM_TELE", "REC_FROM_CS", "records_to_telemetry", "unit"]
+           "TELEMETRY_SIZE", "CSV_HEADER", "REC_FROM_TELE", "REC_FROM_CS", "records_to_telemetry", "markdown_table",
+           "unit"]

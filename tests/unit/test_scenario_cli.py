@@ -126,7 +126,8 @@ def test_cli_out_streams_every_kth_record_and_refuses_bad_every_or_path(tmp_path
     r = cli("run", "paper-circle", "--set", "duration=1.5", "--out", str(npz), "--every", "7", "--json")
     assert r.returncode == 0, r.stderr
     z = np.load(npz)
-    assert np.array_equal(z["records"][:, REC["t"]], np.arange(0, 1500, 7) * 1e-3) and list(z["columns"]) == CSV_HEADER.split(",")
+    assert np.array_equal(z["records"][:, REC["t"]], np.arange(0, 1500, 7) * 1e-3)
+    assert list(z["columns"]) == CSV_HEADER.split(",")
     assert json.loads(str(z["metrics"]))["P1"] == json.loads(r.stdout)["P1"]
     for bad in ("0", "-3"):
         r = cli("run", "paper-circle", "--set", "duration=1", "--every", bad)

@@ -21,12 +21,12 @@ import time
 import numpy as np
 
 from snakevhc.app.link import wire
-from snakevhc.app.runtime.fields import REC
-from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT
-from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.link.params import SETTABLE, ParamsService
-from snakevhc.app.scenario import ScenarioError, load_scenario
 from snakevhc.app.link.zenoh.session import add_session_args, session_from_args
+from snakevhc.app.runtime.fields import REC
+from snakevhc.app.runtime.simulation import Simulation
+from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT
+from snakevhc.app.scenario import ScenarioError, load_scenario
 from snakevhc.control.metrics import compute_metrics
 from snakevhc.sim.sensors import measure_np
 
