@@ -58,7 +58,8 @@ STATE_FLAGS_MASK = 0xFF
 # controller flags (cmd, telemetry)
 CTRL_STALE = 1 << 0          # state is stale: not commanding
 CTRL_ESTIMATED_RATES = 1 << 1  # rates estimated by the filtered derivative
-CTRL_FLAGS_MASK = 0x03
+CTRL_UNUSABLE = 1 << 2       # the controller could not use the state it answers: zero torque, see its log
+CTRL_FLAGS_MASK = 0x07
 
 # telemetry fields of schema 1, in payload order
 TELEMETRY_FIELDS = (
@@ -163,11 +164,13 @@ def _header(buf, mtype):
             raise WireError(f"payload must be bytes, got {type(buf).__name__}") from None
     if len(buf) < HEADER_SIZE:
         raise WireError(f"message too short: {len(buf)} bytes < header {HEADER_SIZE}")
-    magic, ver, typ, n, flags, epoch, _res, seq, t = HEADER.unpack_from(buf, 0)
+    magic, ver, typ, n, flags, epoch, res, seq, t = HEADER.unpack_from(buf, 0)
     if magic != MAGIC:
         raise WireError(f"bad magic {magic!r}")
     if ver != SCHEMA_VERSION:
         raise WireError(f"schema version {ver} not supported (this is {SCHEMA_VERSION})")
+    if res != 0:
+        raise WireError(f"reserved header word must be 0, got {res}")
     if typ != mtype:
         raise WireError(f"message type {typ}, expected {mtype}")
     if not math.isfinite(t):
@@ -374,3 +377,102 @@ def measurement_from_state(msg: StateMsg):
 def flag_names(flags: int) -> list[str]:
     """Names of the state flag bits set in flags."""
     return [name for bit, name in STATE_FLAG_NAMES.items() if flags & bit]
+
+
+# -- header, epochs and liveliness (controller side of the link) --------------------------------
+
+def peek_header(buf):
+    """(type, n, flags, epoch, seq, t) of any schema-1 message; WireError if the header is unusable.
+
+    Lets a receiver tell whose message a malformed payload was (its epoch and seq) before it
+    decides to answer it, and checks the reserved word is 0.
+    """
+    if len(buf) < HEADER_SIZE:
+        raise WireError(f"message too short: {len(buf)} bytes < header {HEADER_SIZE}")
+    magic, ver, typ, n, flags, epoch, res, seq, t = HEADER.unpack_from(buf, 0)
+    if magic != MAGIC:
+        raise WireError(f"bad magic {magic!r}")
+    if ver != SCHEMA_VERSION:
+        raise WireError(f"schema version {ver} not supported (this is {SCHEMA_VERSION})")
+    if res != 0:
+        raise WireError(f"reserved header word must be 0, got {res}")
+    if not math.isfinite(t):
+        raise WireError("non-finite time")
+    return typ, n, flags, epoch, seq, t
+
+
+class StateDecoder:
+    """Hot-path state decoder for N links: fills one preallocated measurement vector ``y``.
+
+    ``decode(buf)`` returns (seq, t, flags, epoch, has_rates) and writes y (2N + 4, zero rates
+    if the robot sent none) in place; WireError on anything malformed, with y unchanged.
+    """
+
+    def __init__(self, N: int):
+        self.N = int(N)
+        self.y = np.zeros(2 * self.N + 4)
+        self._m = self.N + 2
+
+    def decode(self, buf):
+        typ, n, flags, epoch, seq, t = peek_header(buf)
+        if typ != TYPE_STATE:
+            raise WireError(f"message type {typ}, expected {TYPE_STATE}")
+        if flags & ~STATE_FLAGS_MASK:
+            raise WireError(f"unknown state flags 0x{flags:04x}")
+        if n != self.N - 1:
+            raise WireError(f"state has {n} joints, controller expects {self.N - 1}")
+        has = bool(flags & HAS_RATES)
+        m = self._m * (2 if has else 1)
+        if len(buf) != HEADER_SIZE + 8 * m:
+            raise WireError(f"state message of {len(buf)} bytes, expected {HEADER_SIZE + 8 * m} for {n} joints"
+                            f"{' with' if has else ' without'} rates")
+        v = np.frombuffer(buf, dtype="<f8", count=m, offset=HEADER_SIZE)
+        if not math.isfinite(float(v.sum())):  # NaN or inf anywhere (or values near the float limit)
+            raise WireError("non-finite value in state")
+        self.y[:m] = v
+        if not has:
+            self.y[m:] = 0.0
+        return seq, t, flags, epoch, has
+
+
+class CmdEncoder:
+    """Hot-path command encoder for n joints into one preallocated buffer; returns immutable bytes."""
+
+    def __init__(self, n: int):
+        _check_n(n)
+        self.n = int(n)
+        self._buf = bytearray(HEADER_SIZE + 8 + 8 * self.n)
+        self._u = np.frombuffer(self._buf, dtype="<f8", count=self.n, offset=HEADER_SIZE + 8)
+
+    def encode(self, seq: int, state_seq: int, t: float, u, flags: int = 0, epoch: int = 0) -> bytes:
+        self._u[:] = u
+        if not math.isfinite(float(self._u.sum())):
+            raise WireError("torques must be finite")
+        HEADER.pack_into(self._buf, 0, MAGIC, SCHEMA_VERSION, TYPE_CMD, self.n, int(flags) & CTRL_FLAGS_MASK,
+                         epoch, 0, seq, float(t))
+        struct.pack_into("<Q", self._buf, HEADER_SIZE, state_seq)
+        return bytes(self._buf)
+
+
+def alive_key(prefix: str, epoch: int) -> str:
+    """Per-run liveliness token key: ``<prefix>/<epoch as 8 hex digits>`` (e.g. alive/plant/0badcafe).
+
+    The plant declares ``Keys.alive_plant/<its state epoch>`` and the controller
+    ``Keys.alive_controller/<its cmd epoch>``: the token says which run is live, and it
+    vanishes with the process that holds it.
+    """
+    return f"{prefix}/{_u32('epoch', epoch):08x}"
+
+
+def epoch_of_alive_key(key: str, prefix: str):
+    """The epoch of a per-run liveliness key under prefix, or None (plain or foreign key)."""
+    key = str(key)
+    if not key.startswith(prefix + "/"):
+        return None
+    tail = key[len(prefix) + 1:]
+    if len(tail) != 8:
+        return None
+    try:
+        return int(tail, 16)
+    except ValueError:
+        return None

@@ -1,0 +1,233 @@
+"""The controller side of the robot link: which states to answer, and how (no transport, no clock).
+
+``ControllerLink.offer(seq, t, flags, epoch)`` gives a Verdict for each decoded state header:
+
+- Binding to one robot run. A robot announces its run with the liveliness token
+  ``snakevhc/<robot>/alive/plant/<epoch as 8 hex digits>`` (``wire.alive_key``). While any
+  run is announced, a state whose epoch no live token announces is *foreign*: dropped,
+  never answered. The first state of an announced epoch other than the bound one starts a
+  new run (``new_run``: the controller restarts its compensators and metrics). A robot that
+  announces nothing binds first come; another epoch then takes over only after ``resync``
+  mutually consistent states of its own while the bound run sent nothing (a restarted
+  robot), never on one message.
+- Sequence numbers within the bound run: the seq last answered again -> RESEND the cached
+  command (a re-sent lockstep state is never stepped twice); an older seq -> stale, dropped;
+  a newer one is *in track* if the gap is at most ``max_gap`` and robot time advanced at
+  least half a robot period per missing state. Anything else is a *jump* (a forged
+  seq + 10^6 copy of the robot's state, a robot that restarted its counter): dropped and
+  logged; it becomes the track (``resync``) only when ``resync`` consistent states follow it
+  while the old track stays silent. A forger that mirrors the live robot's states therefore
+  never takes over: every real state resets its count.
+- Unusable states are answered (REFUSE) with zero torque and ``wire.CTRL_UNUSABLE``: a state
+  flagged DIVERGED, a state of the bound run whose payload is malformed (wrong joint count,
+  non-finite values: it does not advance the track), a controller output that is not finite.
+- States flagged PAUSED, ESTOP or DIVERGED are computed with ``hold`` (compensators frozen).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from snakevhc.app.link import wire
+
+ANSWER, RESEND, REFUSE, DROP = "answer", "resend", "refuse", "drop"
+RESYNC_STATES = 5      # consistent states a new track needs (bound track silent meanwhile)
+MAX_GAP = 10_000       # largest seq gap (states lost on the way) still taken as the same track
+TIME_TOL = 1e-9        # robot time may repeat (paused, re-sent) but not go back
+HOLD_FLAGS = wire.ESTOP | wire.PAUSED | wire.DIVERGED
+COUNTERS = ("bad", "malformed", "foreign", "stale", "duplicate", "jump", "refused", "resync", "new_run", "lost")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What to do with one state: action (ANSWER, RESEND, REFUSE, DROP), why, and how."""
+
+    action: str
+    reason: str = ""
+    new_run: bool = False   # a new robot run: restart the controller's state before answering
+    hold: bool = False      # compute the command without advancing the compensators
+    gap: int = 0            # states of the bound run lost on the way
+
+
+class _Track:
+    __slots__ = ("epoch", "seq", "t", "count")
+
+    def __init__(self, epoch, seq, t):
+        self.epoch, self.seq, self.t, self.count = epoch, seq, t, 1
+
+
+class ControllerLink:
+    """The rules of the module docstring for a controller of N links at control period T."""
+
+    def __init__(self, N: int, period: float, resync: int = RESYNC_STATES, max_gap: int = MAX_GAP):
+        if resync < 2:
+            raise ValueError(f"resync must be >= 2 states, got {resync}")
+        self.n_joints = int(N) - 1
+        self.period = float(period)
+        self.resync = int(resync)
+        self.max_gap = int(max_gap)
+        self.announced: set[int] = set()
+        self.epoch = None          # the bound robot run
+        self.seq = -1              # last answered seq of the bound run
+        self.t = -math.inf         # its robot time
+        self.t_per_seq = float(period)  # robot time per state, learnt from consecutive states
+        self.cand = None           # a candidate track (another epoch, or a seq jump)
+        self.cached = None         # the last command sent (bytes), re-sent for a re-sent state
+        self.counts = dict.fromkeys(COUNTERS, 0)
+
+    # -- inputs besides states --
+    def announce(self, epoch: int, alive: bool) -> None:
+        """A robot run's liveliness token appeared (alive) or vanished."""
+        (self.announced.add if alive else self.announced.discard)(int(epoch))
+
+    def bad(self) -> None:
+        """A message on `state` whose header is unusable (counted; nobody to answer)."""
+        self.counts["bad"] += 1
+
+    def remember(self, cmd: bytes) -> None:
+        """The command just sent for the last answered state (re-sent for its duplicates)."""
+        self.cached = cmd
+
+    @property
+    def n_bad(self) -> int:
+        return self.counts["bad"] + self.counts["malformed"]
+
+    # -- the rules --
+    def offer(self, seq: int, t: float, flags: int, epoch: int, usable: bool = True) -> Verdict:
+        """The verdict for a state header; ``usable`` False: its payload was malformed."""
+        new_run = False
+        if self.announced and epoch not in self.announced:
+            return self._drop("foreign")
+        if epoch != self.epoch:
+            if not self.announced and self.epoch is not None and not self._candidate(epoch, seq, t):
+                return self._drop("foreign")
+            if not usable:  # a malformed first message never binds a run
+                return self._drop("foreign")
+            self._bind(epoch, seq, t)
+            new_run = True
+            gap = 0
+        elif seq == self.seq:
+            if not usable:
+                return self._refuse("malformed")
+            self.counts["duplicate"] += 1
+            return Verdict(RESEND, "duplicate") if self.cached is not None else Verdict(DROP, "duplicate")
+        else:
+            dseq, dt = seq - self.seq, t - self.t
+            in_track = 0 < dseq <= self.max_gap and dt >= -TIME_TOL and (
+                dseq == 1 or dt >= 0.5 * (dseq - 1) * self.t_per_seq)
+            if in_track:
+                if not usable:
+                    return self._refuse("malformed")
+                if dseq == 1 and dt > 0:
+                    self.t_per_seq = dt
+                gap = dseq - 1
+                self.counts["lost"] += gap
+                self.cand = None
+            elif usable and self._candidate(epoch, seq, t):
+                self.counts["resync"] += 1
+                new_run = dt < -TIME_TOL  # robot time went back: the robot restarted its run
+                if new_run:
+                    self.counts["new_run"] += 1
+                self.cand, gap = None, 0
+            else:
+                return self._drop("stale" if dseq < 0 else "jump")
+        self.seq, self.t = seq, t
+        if flags & wire.DIVERGED:
+            self._refuse("diverged")
+            return Verdict(REFUSE, "diverged", new_run=new_run, hold=True)
+        return Verdict(ANSWER, new_run=new_run, hold=bool(flags & HOLD_FLAGS), gap=gap)
+
+    def refuse_output(self) -> Verdict:
+        """The controller's torques for the state just answered were not finite."""
+        return self._refuse("nonfinite_output")
+
+    # -- helpers --
+    def _bind(self, epoch, seq, t):
+        if self.epoch is not None:
+            self.counts["new_run"] += 1
+        self.epoch, self.seq, self.t = epoch, seq, t
+        self.t_per_seq, self.cand, self.cached = self.period, None, None
+
+    def _candidate(self, epoch, seq, t) -> bool:
+        """Count a state toward a new track; True when it has been consistent ``resync`` times."""
+        c = self.cand
+        if c is not None and c.epoch == epoch and 0 <= seq - c.seq <= self.max_gap and t >= c.t - TIME_TOL:
+            c.count += 1
+            c.seq, c.t = seq, t
+        else:
+            c = self.cand = _Track(epoch, seq, t)
+        return c.count >= self.resync
+
+    def _drop(self, reason) -> Verdict:
+        self.counts[reason] += 1
+        return Verdict(DROP, reason)
+
+    def _refuse(self, reason) -> Verdict:
+        self.counts["refused"] += 1
+        if reason == "malformed":
+            self.counts["malformed"] += 1
+        return Verdict(REFUSE, reason)
+
+
+def safe_torque(u, u_max: float = math.inf):
+    """(u, ok): u clipped to +-u_max if it is finite, else zero torque and ok False."""
+    u = np.asarray(u, float)
+    if not np.isfinite(u).all():
+        return np.zeros_like(u), False
+    if math.isfinite(u_max):
+        np.clip(u, -u_max, u_max, out=u)
+    return u, True
+
+
+def scenario_window(sc) -> float:
+    """The metrics window start: the scenario's window_start if set, else half its duration."""
+    w = getattr(sc, "window", None)
+    if w is not None and not callable(w):
+        return float(w)
+    return float(sc.window_start) if sc.window_start is not None else 0.5 * float(sc.duration)
+
+
+class _RunningMetrics:
+    """Streaming P1-P4 (section IX) until control.metrics.StreamingMetrics exists: P1/P4 RMS over
+    t >= window_start, P2 last exit of the band |h(0)|/3, P3 peak |u| over the whole run."""
+
+    def __init__(self, window_start):
+        self.ws = float(window_start)
+        self.h0 = None
+        self.n = 0
+        self.sh = self.su = self.sd = 0.0
+        self.p2 = 0.0
+        self.p3 = 0.0
+        self.outside = False
+
+    def add(self, t, h, u_norm, u_absmax, dist=math.nan):
+        if self.h0 is None:
+            self.h0 = abs(h)
+        self.p3 = max(self.p3, u_absmax)
+        if abs(h) > self.h0 / 3.0:
+            self.outside, self.p2 = True, math.inf
+        elif self.outside:
+            self.outside, self.p2 = False, t
+        if t >= self.ws:
+            self.n += 1
+            self.sh += h * h
+            self.su += u_norm * u_norm
+            self.sd += dist * dist
+
+    def values(self):
+        nan = math.nan
+        if not self.n:
+            return dict(P1=nan, P2=self.p2, P3=self.p3, P4=nan, rms_dist=nan)
+        return dict(P1=math.sqrt(self.sh / self.n), P2=self.p2, P3=self.p3, P4=math.sqrt(self.su / self.n),
+                    rms_dist=math.sqrt(self.sd / self.n))
+
+
+def running_metrics(sc):
+    """Streaming P1-P4 over the scenario's window (control.metrics.StreamingMetrics when present)."""
+    try:
+        from snakevhc.control.metrics import StreamingMetrics
+    except ImportError:
+        StreamingMetrics = _RunningMetrics
+    return StreamingMetrics(scenario_window(sc))

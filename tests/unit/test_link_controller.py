@@ -1,0 +1,166 @@
+"""The controller side of the link as pure rules: binding, seq handling, resync, refusals, logs, metrics."""
+import math
+
+import numpy as np
+import pytest
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.controller_side import (ANSWER, DROP, REFUSE, RESEND, ControllerLink, running_metrics,
+                                               safe_torque, scenario_window)
+from snakevhc.app.link.ratelog import RateLimitedLog
+from snakevhc.app.scenario import load_scenario
+
+T = 1e-3
+
+
+def feed(link, seqs, epoch=7, t0=0.0, flags=0):
+    """Offer states seq (robot time seq * T); return the verdicts."""
+    return [link.offer(s, t0 + s * T, flags, epoch) for s in seqs]
+
+
+def test_first_state_binds_and_consecutive_states_are_answered():
+    link = ControllerLink(10, T)
+    v = feed(link, range(1, 6))
+    assert v[0].new_run and all(x.action == ANSWER for x in v) and not any(x.new_run for x in v[1:])
+    assert link.epoch == 7 and link.seq == 5
+
+
+def test_resent_state_gets_the_cached_command_and_is_never_stepped_twice():
+    link = ControllerLink(10, T)
+    feed(link, [1])
+    link.remember(b"cmd-1")
+    v = link.offer(1, T, 0, 7)
+    assert v.action == RESEND and link.cached == b"cmd-1" and link.counts["duplicate"] == 1
+    assert link.offer(0, 0.0, 0, 7).action == DROP and link.counts["stale"] == 1
+
+
+def test_lost_states_are_counted_and_answered():
+    link = ControllerLink(10, T)
+    feed(link, [1, 2])
+    v = link.offer(5, 5 * T, 0, 7)
+    assert v.action == ANSWER and v.gap == 2 and link.counts["lost"] == 2
+
+
+def test_a_forged_high_seq_state_cannot_wedge_the_controller():
+    """Mirror attack: every real state is followed by a copy with seq + 10^6."""
+    link = ControllerLink(10, T)
+    answered = 0
+    for s in range(1, 2001):
+        answered += link.offer(s, s * T, 0, 7).action == ANSWER
+        assert link.offer(s + 10**6, s * T, 0, 7).action == DROP
+    assert answered == 2000 and link.seq == 2000
+    assert link.counts["jump"] == 2000 and link.counts["resync"] == 0
+
+
+def test_a_small_forged_jump_with_the_robot_time_of_one_period_is_not_in_track():
+    link = ControllerLink(10, T)
+    feed(link, [1, 2, 3])
+    assert link.offer(103, 4 * T, 0, 7).action == DROP  # 100 states "lost" in one period: not credible
+    assert link.offer(4, 4 * T, 0, 7).action == ANSWER
+
+
+def test_a_robot_that_restarts_its_counter_is_resynchronised_not_obeyed_at_once():
+    link = ControllerLink(10, T, resync=5)
+    feed(link, range(1, 11))
+    # the robot's counter restarts at 1 in the same epoch, its time keeps going (silent bound track)
+    v = [link.offer(s, 0.02 + s * T, 0, 7) for s in range(1, 6)]
+    assert [x.action for x in v] == [DROP] * 4 + [ANSWER]
+    assert link.counts["resync"] == 1 and link.seq == 5 and not v[-1].new_run
+    # robot time going back with the counter: a new run
+    link2 = ControllerLink(10, T, resync=3)
+    feed(link2, range(100, 110))
+    v = [link2.offer(10**6 + s, s * T, 0, 7) for s in range(1, 4)]
+    assert v[-1].action == ANSWER and v[-1].new_run
+
+
+def test_without_announcement_another_epoch_takes_over_only_after_consistent_states_and_silence():
+    link = ControllerLink(10, T, resync=5)
+    feed(link, range(1, 11))
+    # a forger interleaving another epoch never takes over while the bound robot keeps talking
+    for s in range(11, 100):
+        assert link.offer(s, s * T, 0, 7).action == ANSWER
+        assert link.offer(s, s * T, 0, 99).action == DROP
+    # the robot restarts (new epoch, old one silent): taken over after 5 states
+    v = feed(link, range(1, 6), epoch=8)
+    assert [x.action for x in v] == [DROP] * 4 + [ANSWER] and v[-1].new_run and link.epoch == 8
+
+
+def test_an_announced_run_binds_at_once_and_unannounced_epochs_are_foreign():
+    link = ControllerLink(10, T)
+    link.announce(8, True)
+    assert link.offer(1, 0.0, 0, 7).action == DROP and link.counts["foreign"] == 1
+    v = link.offer(1, 0.0, 0, 8)
+    assert v.action == ANSWER and v.new_run
+    feed(link, range(2, 5), epoch=8)
+    # the robot resets: new announced epoch, old token gone
+    link.announce(9, True)
+    link.announce(8, False)
+    assert link.offer(5, 5 * T, 0, 8).action == DROP
+    v = link.offer(1, 0.0, 0, 9)
+    assert v.action == ANSWER and v.new_run and link.epoch == 9 and link.counts["new_run"] == 1
+
+
+def test_a_run_bound_before_its_announcement_arrived_is_dropped_if_another_is_announced():
+    link = ControllerLink(10, T)
+    feed(link, [1, 2], epoch=66)  # a forger's state came first
+    link.announce(8, True)
+    assert link.offer(3, 3 * T, 0, 66).action == DROP
+    assert link.offer(1, T, 0, 8).new_run
+
+
+def test_unusable_states_are_answered_with_zero_torque_and_malformed_ones_do_not_advance():
+    link = ControllerLink(10, T)
+    feed(link, [1])
+    v = link.offer(2, 2 * T, 0, 7, usable=False)
+    assert v.action == REFUSE and v.reason == "malformed" and link.seq == 1 and link.n_bad == 1
+    assert link.offer(2, 2 * T, 0, 7).action == ANSWER  # the real state 2 still gets its answer
+    v = link.offer(3, 3 * T, wire.DIVERGED, 7)
+    assert v.action == REFUSE and v.reason == "diverged" and v.hold
+    assert link.refuse_output().action == REFUSE and link.counts["refused"] == 3
+    assert link.offer(1, 0.0, 0, 55, usable=False).action == DROP  # malformed first state of a run: foreign
+
+
+@pytest.mark.parametrize("flag", [wire.PAUSED, wire.ESTOP])
+def test_paused_or_stopped_robot_states_are_answered_with_hold(flag):
+    link = ControllerLink(10, T)
+    feed(link, [1])
+    v = link.offer(2, 2 * T, flag, 7)
+    assert v.action == ANSWER and v.hold
+
+
+def test_safe_torque():
+    u, ok = safe_torque(np.array([1.0, -20.0, 3.0]), 5.0)
+    assert ok and u.tolist() == [1.0, -5.0, 3.0]
+    u, ok = safe_torque(np.array([1.0, np.nan]))
+    assert not ok and u.tolist() == [0.0, 0.0]
+    u, ok = safe_torque(np.array([5e32, 1.0]))
+    assert ok and u[0] == 5e32  # finite but huge: the robot's own limit clips it
+
+
+def test_rate_limited_log_folds_repeats_into_the_next_line():
+    now = [0.0]
+    lines = []
+    log = RateLimitedLog(lines.append, interval=5.0, clock=lambda: now[0])
+    for i in range(36):
+        now[0] = i * 0.5
+        log.note("stale", "state stale")
+    log.note("jump", "seq jump")
+    assert lines[0] == "state stale" and lines[-1] == "seq jump"
+    assert len(lines) == 1 + 3 + 1 and "(9 more in 5.0 s)" in lines[1]
+    assert log.summary() == "jump 1, stale 36"
+
+
+def test_metrics_window_is_the_scenario_window():
+    from snakevhc.app.scenario.schema import from_dict, load_raw
+    raw = load_raw("paper-circle")
+    raw.pop("window_start")
+    raw["duration"] = 10.0
+    assert scenario_window(from_dict(raw)) == 5.0
+    sc = load_scenario("paper-circle")
+    assert scenario_window(sc) == 300.0
+    m = running_metrics(sc)
+    for k in range(1000):
+        t = k * 0.6
+        m.add(t, 2.0 if t < 300 else 0.5, 1.0, 1.0, math.nan)
+    v = m.values()
+    assert v["P1"] == pytest.approx(0.5) and v["P3"] == 1.0 and v["P4"] == pytest.approx(1.0)
