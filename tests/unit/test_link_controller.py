@@ -5,8 +5,16 @@ import numpy as np
 import pytest
 
 from snakevhc.app.link import wire
-from snakevhc.app.link.controller_side import (ANSWER, DROP, REFUSE, RESEND, ControllerLink, running_metrics,
-                                               safe_torque, scenario_window)
+from snakevhc.app.link.controller_side import (
+    ANSWER,
+    DROP,
+    REFUSE,
+    RESEND,
+    ControllerLink,
+    running_metrics,
+    safe_torque,
+    scenario_window,
+)
 from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.scenario import load_scenario
 
