@@ -43,6 +43,9 @@ def add_parser(subparsers) -> None:
     c.add_argument("--rate-tau", type=float, default=0.002, metavar="S",
                    help="time constant of the filtered derivative when the robot sends no rates")
     c.add_argument("--record", metavar="FILE.npz", help="on exit, save compute latencies and link statistics")
+    c.add_argument("--wait", "--handover", action="store_true", dest="wait",
+                   help="if another controller owns the robot, wait until its liveliness token is gone and take "
+                        "over (default: refuse to start, exit 2)")
     zsession.add_session_args(c, role="controller")
     c.set_defaults(func=cmd_controller)
 
@@ -89,8 +92,9 @@ def cmd_plant(args) -> int:
 
 
 def cmd_controller(args) -> int:
-    from snakevhc.app.scenario import load_scenario
     from snakevhc.app.link.zenoh.controller import ControllerNode
+    from snakevhc.app.link.zenoh.ownership import OwnershipError
+    from snakevhc.app.scenario import load_scenario
     from snakevhc.control.rate_estimator import RateFilter
     sc = load_scenario(args.scenario, args.overrides)
     try:
@@ -100,13 +104,19 @@ def cmd_controller(args) -> int:
         return 2
     if not args.quiet:
         cfg = zsession.session_config_from_args(args)
-        print(f"controller[{args.robot}]: connecting ({cfg['mode']}) to "
-              f"{', '.join(cfg['connect'] or []) or '(config file)'}", file=sys.stderr, flush=True)
+        print(f"controller[{args.robot}]: connecting ({cfg['mode'] or 'config file mode'}) to "
+              f"{', '.join(cfg['connect'] or []) or '(config file endpoints)'}; waits for the router "
+              f"(check the endpoint and credentials if this never says 'owns robot')", file=sys.stderr, flush=True)
     s = _open(args)
     if s is None:
         return 2
-    node = ControllerNode(sc, s, robot=args.robot, stale=args.stale, telemetry_every=args.telemetry_every,
-                          rate_filter=rf, quiet=args.quiet, record=args.record)
+    try:
+        node = ControllerNode(sc, s, robot=args.robot, stale=args.stale, telemetry_every=args.telemetry_every,
+                              rate_filter=rf, quiet=args.quiet, record=args.record, wait=args.wait)
+    except OwnershipError as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr, flush=True)
+        s.close()
+        return 2
     return node.serve()
 
 

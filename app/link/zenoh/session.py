@@ -5,11 +5,21 @@ Convention: the robot side (plant node) and the router *listen*, everything else
 ``--connect`` (repeatable) replace these defaults; ``--zenoh-config FILE`` loads a full
 zenoh JSON5 config first (its endpoints are kept unless --listen/--connect are given),
 and scouting is always forced off unless the file turns it on explicitly.
+
+A client (the controller by default) waits for its router and reconnects: ``connect``
+timeout -1, no exit on failure, retry every 0.1-0.5 s, with or without a config file (keys
+the file sets itself are kept). The helpers at the end (new_epoch, publisher, serve) are
+what every node adapter shares.
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
+import random
+import signal
+import sys
+import threading
 
 import zenoh
 
@@ -53,13 +63,16 @@ def _get(conf: zenoh.Config, key: str):
 
 
 def build_config(mode: str | None = "peer", listen=None, connect=None, config_file=None, extra: dict | None = None,
-                 tls: dict | None = None, user: str | None = None, password: str | None = None) -> zenoh.Config:
+                 tls: dict | None = None, user: str | None = None, password: str | None = None,
+                 wait: bool = False) -> zenoh.Config:
     """A zenoh.Config: config file (optional), mode, endpoints, scouting off, TLS/usrpwd, extra keys.
 
     mode None keeps the config file's mode (peer without a file).
     listen/connect None mean "no endpoints" unless a config file supplies them; with nothing
     at all a peer listens on tcp/127.0.0.1:0 (a random loopback port), never on all interfaces.
     ``extra`` maps config paths ("transport/shared_memory/enabled") to JSON-able values.
+    ``wait``: a client waits for its router and reconnects (CLIENT_WAIT, RETRY) unless the
+    config file sets those keys itself.
     """
     if mode not in (None, "peer", "client", "router"):
         raise SessionError(f"mode must be peer, client or router, got {mode!r}")
@@ -82,8 +95,12 @@ def build_config(mode: str | None = "peer", listen=None, connect=None, config_fi
     for what in ("multicast", "gossip"):
         if not (config_file and (scouting.get(what) or {}).get("enabled") is True):
             _set(conf, f"scouting/{what}/enabled", False)
-    if not config_file:
+    if not config_file or (wait and mode == "client" and _get(conf, "connect/retry") is None):
         _set(conf, "connect/retry", RETRY)
+    if wait and mode == "client":
+        for k, v in CLIENT_WAIT.items():
+            if _get(conf, k) is None:
+                _set(conf, k, v)
     if tls:
         for k, v in tls.items():
             if v is not None:
@@ -121,7 +138,8 @@ def add_session_args(parser, role: str = "client") -> None:
     g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                    help=f"endpoint to connect to (repeatable; default {', '.join(con) or 'none'})")
     g.add_argument("--zenoh-config", metavar="FILE", default=None,
-                   help="zenoh JSON5 config file (TLS, auth, access control, ...); scouting stays off unless it enables it")
+                   help="zenoh JSON5 config file (TLS, auth, access control, ...); scouting stays off unless "
+                        "it enables it; a client still waits for its router")
     if role != "router":
         g.add_argument("--mode", choices=["peer", "client", "router"], default=None,
                        help="zenoh session mode (default: the config file's, else router for a plant that "
@@ -143,8 +161,7 @@ def session_config_from_args(args) -> dict:
         if role == "plant" and connect:
             mode = "client"
     extra = {}
-    if mode == "client" and not args.zenoh_config:
-        extra = dict(CLIENT_WAIT)
+    wait = role in ("controller", "plant") or (mode == "client" and not args.zenoh_config)
     if listen is None and connect is None and not args.zenoh_config:
         listen, connect = ROLE_DEFAULTS.get(role, ROLE_DEFAULTS["client"])
     tls = None
@@ -159,9 +176,67 @@ def session_config_from_args(args) -> dict:
     if user is not None and password is None:
         raise SessionError(f"--user needs the password in the environment variable {PASSWORD_ENV}")
     return dict(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config, tls=tls,
-                user=user, password=password, extra=extra)
+                user=user, password=password, extra=extra, wait=wait)
 
 
 def session_from_args(args) -> zenoh.Session:
     """Open the session described by add_session_args options."""
     return open_session(**session_config_from_args(args))
+
+
+# -- what every node adapter shares -------------------------------------------------------------
+
+def log(msg: str) -> None:
+    """One log line on stderr."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def new_epoch() -> int:
+    """A random non-zero u32 run id (wire header ``epoch``)."""
+    return random.SystemRandom().randrange(1, 2**32)
+
+
+def publisher(session, key):
+    """A real-time publisher: express, REAL_TIME priority, drop rather than block."""
+    return session.declare_publisher(key, express=True, priority=zenoh.Priority.REAL_TIME,
+                                     congestion_control=zenoh.CongestionControl.DROP)
+
+
+def serve(loop, stop: threading.Event, session, on_error=log) -> int:
+    """Run ``loop()`` in a worker thread (garbage collector off) until it returns or SIGINT/SIGTERM;
+    then close the session. Returns 0, or 1 if the loop failed."""
+    failed = []
+
+    def run():
+        gc.disable()  # no collector pauses inside the loop (the hot path allocates no cycles)
+        try:
+            loop()
+        except zenoh.ZError:
+            pass  # session closed while blocked in recv
+        except Exception as exc:  # reported, never silent
+            if not stop.is_set():
+                on_error(f"snakevhc: node failed: {type(exc).__name__}: {exc}")
+                failed.append(exc)
+        finally:
+            gc.enable()
+            stop.set()
+
+    main = threading.current_thread() is threading.main_thread()
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    for s in old:
+        signal.signal(s, lambda *_: stop.set())
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    try:
+        while not stop.wait(0.1):
+            pass
+    finally:
+        stop.set()
+        try:
+            session.close()
+        except Exception:
+            pass
+        worker.join(2.0)
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 1 if failed else 0
