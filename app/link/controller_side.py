@@ -9,15 +9,16 @@
   new run (``new_run``: the controller restarts its compensators and metrics). A robot that
   announces nothing binds first come; another epoch then takes over only after ``resync``
   mutually consistent states of its own while the bound run sent nothing (a restarted
-  robot), never on one message.
+  robot), never on one message, never while the bound run keeps talking.
 - Sequence numbers within the bound run: the seq last answered again -> RESEND the cached
   command (a re-sent lockstep state is never stepped twice); an older seq -> stale, dropped;
   a newer one is *in track* if the gap is at most ``max_gap`` and robot time advanced at
   least half a robot period per missing state. Anything else is a *jump* (a forged
   seq + 10^6 copy of the robot's state, a robot that restarted its counter): dropped and
   logged; it becomes the track (``resync``) only when ``resync`` consistent states follow it
-  while the old track stays silent. A forger that mirrors the live robot's states therefore
-  never takes over: every real state resets its count.
+  while the old track has been silent for ``silence`` seconds (receipt time ``now``). A
+  forger that mirrors the live robot's states therefore never takes over: the real states
+  keep the bound track alive.
 - Unusable states are answered (REFUSE) with zero torque and ``wire.CTRL_UNUSABLE``: a state
   flagged DIVERGED, a state of the bound run whose payload is malformed (wrong joint count,
   non-finite values: it does not advance the track), a controller output that is not finite.
@@ -33,8 +34,9 @@ import numpy as np
 from snakevhc.app.link import wire
 
 ANSWER, RESEND, REFUSE, DROP = "answer", "resend", "refuse", "drop"
-RESYNC_STATES = 5      # consistent states a new track needs (bound track silent meanwhile)
-MAX_GAP = 10_000       # largest seq gap (states lost on the way) still taken as the same track
+RESYNC_STATES = 5      # consistent states a new track needs ...
+RESYNC_SILENCE = 0.25  # ... after the bound track has been silent this long [s of receipt time]
+MAX_GAP = 100_000      # largest seq gap (states lost on the way) still taken as the same track
 TIME_TOL = 1e-9        # robot time may repeat (paused, re-sent) but not go back
 HOLD_FLAGS = wire.ESTOP | wire.PAUSED | wire.DIVERGED
 COUNTERS = ("bad", "malformed", "foreign", "stale", "duplicate", "jump", "refused", "resync", "new_run", "lost")
@@ -61,12 +63,15 @@ class _Track:
 class ControllerLink:
     """The rules of the module docstring for a controller of N links at control period T."""
 
-    def __init__(self, N: int, period: float, resync: int = RESYNC_STATES, max_gap: int = MAX_GAP):
+    def __init__(self, N: int, period: float, resync: int = RESYNC_STATES, silence: float = RESYNC_SILENCE,
+                 max_gap: int = MAX_GAP):
         if resync < 2:
             raise ValueError(f"resync must be >= 2 states, got {resync}")
         self.n_joints = int(N) - 1
         self.period = float(period)
         self.resync = int(resync)
+        self.silence = float(silence)
+        self.heard = -math.inf     # receipt time of the bound track's last accepted state
         self.max_gap = int(max_gap)
         self.announced: set[int] = set()
         self.epoch = None          # the bound robot run
@@ -95,13 +100,13 @@ class ControllerLink:
         return self.counts["bad"] + self.counts["malformed"]
 
     # -- the rules --
-    def offer(self, seq: int, t: float, flags: int, epoch: int, usable: bool = True) -> Verdict:
-        """The verdict for a state header; ``usable`` False: its payload was malformed."""
+    def offer(self, seq: int, t: float, flags: int, epoch: int, usable: bool = True, now: float = 0.0) -> Verdict:
+        """The verdict for a state header received at ``now`` [s, monotonic]; ``usable`` False: malformed payload."""
         new_run = False
         if self.announced and epoch not in self.announced:
             return self._drop("foreign")
         if epoch != self.epoch:
-            if not self.announced and self.epoch is not None and not self._candidate(epoch, seq, t):
+            if not self.announced and self.epoch is not None and not self._candidate(epoch, seq, t, now):
                 return self._drop("foreign")
             if not usable:  # a malformed first message never binds a run
                 return self._drop("foreign")
@@ -112,6 +117,7 @@ class ControllerLink:
             if not usable:
                 return self._refuse("malformed")
             self.counts["duplicate"] += 1
+            self.heard = now  # the bound run is talking (a paused or lockstep robot re-sends)
             return Verdict(RESEND, "duplicate") if self.cached is not None else Verdict(DROP, "duplicate")
         else:
             dseq, dt = seq - self.seq, t - self.t
@@ -125,7 +131,7 @@ class ControllerLink:
                 gap = dseq - 1
                 self.counts["lost"] += gap
                 self.cand = None
-            elif usable and self._candidate(epoch, seq, t):
+            elif usable and self._candidate(epoch, seq, t, now):
                 self.counts["resync"] += 1
                 new_run = dt < -TIME_TOL  # robot time went back: the robot restarted its run
                 if new_run:
@@ -133,7 +139,7 @@ class ControllerLink:
                 self.cand, gap = None, 0
             else:
                 return self._drop("stale" if dseq < 0 else "jump")
-        self.seq, self.t = seq, t
+        self.seq, self.t, self.heard = seq, t, now
         if flags & wire.DIVERGED:
             self._refuse("diverged")
             return Verdict(REFUSE, "diverged", new_run=new_run, hold=True)
@@ -150,15 +156,16 @@ class ControllerLink:
         self.epoch, self.seq, self.t = epoch, seq, t
         self.t_per_seq, self.cand, self.cached = self.period, None, None
 
-    def _candidate(self, epoch, seq, t) -> bool:
-        """Count a state toward a new track; True when it has been consistent ``resync`` times."""
+    def _candidate(self, epoch, seq, t, now) -> bool:
+        """Count a state toward a new track; True once it was consistent ``resync`` times and the
+        bound track has been silent for ``silence`` s."""
         c = self.cand
         if c is not None and c.epoch == epoch and 0 <= seq - c.seq <= self.max_gap and t >= c.t - TIME_TOL:
             c.count += 1
             c.seq, c.t = seq, t
         else:
             c = self.cand = _Track(epoch, seq, t)
-        return c.count >= self.resync
+        return c.count >= self.resync and now - self.heard >= self.silence
 
     def _drop(self, reason) -> Verdict:
         self.counts[reason] += 1

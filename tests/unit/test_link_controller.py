@@ -21,9 +21,9 @@ from snakevhc.app.scenario import load_scenario
 T = 1e-3
 
 
-def feed(link, seqs, epoch=7, t0=0.0, flags=0):
-    """Offer states seq (robot time seq * T); return the verdicts."""
-    return [link.offer(s, t0 + s * T, flags, epoch) for s in seqs]
+def feed(link, seqs, epoch=7, t0=0.0, flags=0, now=None):
+    """Offer states seq (robot time seq * T, received at robot time unless now is given); the verdicts."""
+    return [link.offer(s, t0 + s * T, flags, epoch, now=t0 + s * T if now is None else now) for s in seqs]
 
 
 def test_first_state_binds_and_consecutive_states_are_answered():
@@ -60,6 +60,27 @@ def test_a_forged_high_seq_state_cannot_wedge_the_controller():
     assert link.counts["jump"] == 2000 and link.counts["resync"] == 0
 
 
+def test_forged_states_arriving_in_bursts_never_take_over_while_the_robot_talks():
+    """Under load, messages come in bursts: 10 real states, then 10 forged (seq + 10^6) copies."""
+    link = ControllerLink(10, T)
+    for burst in range(100):
+        now = burst * 0.01
+        seqs = range(1 + 10 * burst, 11 + 10 * burst)
+        assert all(v.action == ANSWER for v in feed(link, seqs, now=now))
+        assert all(link.offer(s + 10**6, s * T, 0, 7, now=now + 0.005).action == DROP for s in seqs)
+    assert link.counts["resync"] == 0 and link.counts["new_run"] == 0 and link.seq == 1000
+
+
+def test_a_paused_robot_re_sending_keeps_its_run_bound():
+    link = ControllerLink(10, T)
+    feed(link, [1])
+    link.remember(b"c")
+    for i in range(100):  # paused for 2 s: the robot re-sends state 1, a forger jumps
+        assert link.offer(1, T, wire.PAUSED, 7, now=0.02 * i).action == RESEND
+        assert link.offer(10**6, T, 0, 7, now=0.02 * i + 0.01).action == DROP
+    assert link.counts["resync"] == 0
+
+
 def test_a_small_forged_jump_with_the_robot_time_of_one_period_is_not_in_track():
     link = ControllerLink(10, T)
     feed(link, [1, 2, 3])
@@ -71,13 +92,13 @@ def test_a_robot_that_restarts_its_counter_is_resynchronised_not_obeyed_at_once(
     link = ControllerLink(10, T, resync=5)
     feed(link, range(1, 11))
     # the robot's counter restarts at 1 in the same epoch, its time keeps going (silent bound track)
-    v = [link.offer(s, 0.02 + s * T, 0, 7) for s in range(1, 6)]
+    v = [link.offer(s, 0.02 + s * T, 0, 7, now=1.0) for s in range(1, 6)]
     assert [x.action for x in v] == [DROP] * 4 + [ANSWER]
     assert link.counts["resync"] == 1 and link.seq == 5 and not v[-1].new_run
     # robot time going back with the counter: a new run
     link2 = ControllerLink(10, T, resync=3)
     feed(link2, range(100, 110))
-    v = [link2.offer(10**6 + s, s * T, 0, 7) for s in range(1, 4)]
+    v = [link2.offer(10**6 + s, s * T, 0, 7, now=1.0) for s in range(1, 4)]
     assert v[-1].action == ANSWER and v[-1].new_run
 
 
@@ -86,10 +107,10 @@ def test_without_announcement_another_epoch_takes_over_only_after_consistent_sta
     feed(link, range(1, 11))
     # a forger interleaving another epoch never takes over while the bound robot keeps talking
     for s in range(11, 100):
-        assert link.offer(s, s * T, 0, 7).action == ANSWER
-        assert link.offer(s, s * T, 0, 99).action == DROP
+        assert link.offer(s, s * T, 0, 7, now=s * T).action == ANSWER
+        assert link.offer(s, s * T, 0, 99, now=s * T).action == DROP
     # the robot restarts (new epoch, old one silent): taken over after 5 states
-    v = feed(link, range(1, 6), epoch=8)
+    v = feed(link, range(1, 6), epoch=8, now=1.0)
     assert [x.action for x in v] == [DROP] * 4 + [ANSWER] and v[-1].new_run and link.epoch == 8
 
 

@@ -135,7 +135,7 @@ class ControllerNode:
                 self.log.note("bad", f"dropped bad state message ({link.n_bad} so far): {exc}")
                 return
             usable, why, has_rates = False, str(exc), True
-        v = link.offer(seq, t, flags, epoch, usable)
+        v = link.offer(seq, t, flags, epoch, usable, t_rx)
         if v.action == DROP:
             if v.reason != "duplicate":
                 self.log.note(v.reason, f"dropped {v.reason} state (seq {seq}, run {epoch:08x}; bound to "
@@ -148,7 +148,7 @@ class ControllerNode:
             self._restart()
             self.say(f"bound to robot run {epoch:08x} at seq {seq}")
         if self.is_stale:
-            self.say(f"state link recovered after {t_rx - self.last_state_wall:.3f} s; commanding again")
+            self.log.note("recovered", f"state link recovered after {t_rx - self.last_state_wall:.3f} s; commanding again")
             self.is_stale = False
         self.last_state_wall = t_rx
         if v.action == REFUSE:

@@ -1,0 +1,114 @@
+"""One controller owns the robot, a forged state cannot wedge it, a killed owner can be replaced.
+
+Real plant and controller processes on loopback. The asserts are the contract, not how well a
+loaded machine keeps time: which controller's commands the robot applied, that a refused
+controller never drove, that no command is applied once the owner has been dead for longer
+than the watchdog.
+"""
+import struct
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from support.procs import ProcessGroup, free_port
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.zenoh.session import open_session
+
+WATCHDOG = 0.05
+
+
+def _wait(cond, timeout, what):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if cond():
+            return
+        time.sleep(0.05)
+    pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+
+def _exit_code(p, timeout):
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{p.name} still running after {timeout} s")
+
+
+@pytest.mark.slow
+def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    k = wire.keys()
+    group = ProcessGroup(tmp_path, tail=3000)
+    spawn = group.spawn
+    try:
+        plant = spawn("plant", "plant", "paper-circle", "--duration", "120", "--listen", ep,
+                      "--watchdog", str(WATCHDOG), "--record", "plant.npz")
+        obs = open_session(connect=[ep])
+        states, tele = [], []
+        obs.declare_subscriber(k.state, lambda s: states.append(wire.decode_state(s.payload.to_bytes())))
+        obs.declare_subscriber(k.telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
+        _wait(lambda: states, 60, "the plant's first state")
+
+        # a fake controller holding the alive/controller token is noticed: the real one refuses, says why
+        fake = obs.liveliness().declare_token(k.alive_controller)
+        time.sleep(0.3)
+        f = spawn("fake-blocked", "controller", "paper-circle", "--connect", ep)
+        assert _exit_code(f, 60) == 2
+        assert "another controller owns robot 'sim'" in f.logfile.read_text()
+        assert k.alive_controller in f.logfile.read_text()
+        fake.undeclare()
+        time.sleep(0.3)
+
+        a = spawn("owner", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "5")
+        _wait(lambda: len(tele) > 20, 60, "the owner driving")
+        # a second real controller refuses to start (exit 2); one started with --wait waits, never drives
+        b = spawn("second", "controller", "paper-circle", "--connect", ep)
+        assert _exit_code(b, 60) == 2 and "another controller owns" in b.logfile.read_text()
+        c = spawn("successor", "controller", "paper-circle", "--connect", ep, "--wait")
+        _wait(lambda: "waiting: another controller owns" in c.logfile.read_text(), 60, "the successor waiting")
+
+        # a forged copy of every robot state with seq + 10^6 (an observer allowed to put on `state`)
+        def forge(s):
+            buf = bytearray(s.payload.to_bytes())
+            (seq,) = struct.unpack_from("<Q", buf, 16)
+            if seq < 10**6:  # never re-forge our own forgeries
+                struct.pack_into("<Q", buf, 16, seq + 10**6)
+                obs.put(k.state, bytes(buf))
+
+        n_tele = len(tele)
+        forger = obs.declare_subscriber(k.state, forge)
+        t_attack = time.time()
+        time.sleep(2.0)
+        forger.undeclare()
+        t_attack_end = time.time()
+        _wait(lambda: len(tele) > n_tele + 20, 30, "telemetry during and after the forged states")
+        assert all(x.values["state_seq"] < 10**6 for x in tele), "the controller obeyed a forged seq"
+        _wait(lambda: "dropped jump state" in a.logfile.read_text(), 10, "the owner logging the seq jump")
+
+        time.sleep(0.5)
+        t_kill = time.time()
+        a.kill()  # SIGKILL
+        a.wait(10)
+        _wait(lambda: "the other controller is gone: taking over" in c.logfile.read_text(), 60, "the successor")
+        n_tele = len(tele)
+        _wait(lambda: len(tele) > n_tele + 20, 60, "the successor driving")
+        time.sleep(1.0)
+        assert c.poll() is None and plant.poll() is None
+        obs.close()
+        plant.terminate()
+        assert _exit_code(plant, 30) == 0
+    finally:
+        group.close()
+
+    d = np.load(tmp_path / "plant.npz")
+    wall, un, ep_ = d["wall"], d["u_norm"], d["cmd_epoch"]
+    drivers = [int(e) for e in dict.fromkeys(ep_[un > 0])]
+    assert len(drivers) == 2, f"exactly the owner then the successor drove, got {[f'{e:08x}' for e in drivers]}"
+    owner, successor = drivers
+    assert wall[(ep_ == owner) & (un > 0)].min() < t_attack and wall[ep_ == successor].min() > t_kill
+    # the owner kept driving while the forged states came (the contract: answered, not how often on time)
+    assert np.any((ep_ == owner) & (un > 0) & (wall > t_attack + 0.5) & (wall < t_attack_end))
+    # once the owner has been dead longer than the watchdog, no command is applied until the successor's
+    gap = (wall > t_kill + WATCHDOG + 0.02) & (wall < wall[ep_ == successor].min())
+    assert gap.sum() > 0 and np.all(un[gap] == 0) and np.all(d["flags"][gap] & wire.WATCHDOG_TRIPPED)
