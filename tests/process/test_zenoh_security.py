@@ -1,8 +1,9 @@
-"""TLS (CA made here by openssl), user/password authentication and the router's access control."""
+"""The shipped secure configs, unmodified: mTLS identities by certificate common name plus
+user/password, and the router's access control (CA and certificates made here by openssl)."""
 import contextlib
-import os
+import json
 import shutil
-import signal
+import struct
 import subprocess
 import time
 from importlib import resources
@@ -11,10 +12,12 @@ import numpy as np
 import pytest
 
 from snakevhc.app.link import wire
+from snakevhc.app.link.zenoh.session import SessionError, open_session
 from support.procs import ProcessGroup, free_port
-from snakevhc.app.link.zenoh.session import PASSWORD_ENV, SessionError, open_session
 
-USERS = {"plant": "plant-pw-1", "controller": "ctl-pw-2", "observer": "obs-pw-3"}
+SHIPPED = ("router-secure.json5", "client-secure.json5", "plant-secure.json5", "observer-secure.json5",
+           "operator-secure.json5", "users.example.txt")
+IDENTITIES = ("plant", "controller", "operator", "observer")
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 
@@ -23,116 +26,137 @@ def _openssl(*args, cwd):
     subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
 
 
+def _cert(c, name, ca, ext):
+    _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.csr",
+             "-subj", f"/CN={name}", cwd=c)
+    (c / f"{name}.cnf").write_text(ext)
+    _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", f"{ca}.pem", "-CAkey", f"{ca}.key", "-CAcreateserial",
+             "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.cnf", cwd=c)
+
+
 @pytest.fixture(scope="module")
 def secure_dir(tmp_path_factory):
-    """A CA, a server certificate for 127.0.0.1/localhost, users.txt and the shipped router config."""
+    """The shipped files as they are, and certs/: a CA, the router's certificate for 127.0.0.1,
+    one client certificate per identity, and a stranger's certificate from another CA."""
     d = tmp_path_factory.mktemp("zsec")
     c = d / "certs"
     c.mkdir()
-    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
-             "-subj", "/CN=snakevhc test CA", cwd=c)
-    _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr",
-             "-subj", "/CN=localhost", cwd=c)
-    (c / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n"
-                               "extendedKeyUsage=serverAuth\n")
-    _openssl("x509", "-req", "-in", "server.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-             "-out", "server.pem", "-days", "2", "-extfile", "ext.cnf", cwd=c)
-    (d / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
-    cfg = resources.files("snakevhc.static.zenoh") / "router-secure.json5"
-    (d / "router-secure.json5").write_text(cfg.read_text())
+    for ca in ("ca", "other-ca"):
+        _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{ca}.key", "-out", f"{ca}.pem",
+                 "-days", "2", "-subj", f"/CN=snakevhc test {ca}", cwd=c)
+    _cert(c, "router", "ca", "subjectAltName=IP:127.0.0.1,DNS:localhost\nbasicConstraints=CA:FALSE\n"
+                             "extendedKeyUsage=serverAuth\n")
+    client_ext = "basicConstraints=CA:FALSE\nextendedKeyUsage=clientAuth\n"
+    for name in IDENTITIES:
+        _cert(c, name, "ca", client_ext)
+    (c / "stranger").mkdir()
+    _cert(c, "stranger", "other-ca", client_ext)
+    for f in SHIPPED:
+        (d / f).write_text((resources.files("snakevhc.static.zenoh") / f).read_text())
     return d
+
+
+def session(d, cfg, ep, **kw):
+    """A session from a shipped client config, its endpoint replaced by ep (paths relative to d)."""
+    with contextlib.chdir(d):
+        return open_session(None, connect=[ep], config_file=cfg, **kw)
 
 
 @contextlib.contextmanager
 def secure_router(d):
-    port = free_port()
-    ep = f"tls/127.0.0.1:{port}"
-    group = ProcessGroup(d, tail=2000, suffix=f"-{port}")
-
-    def spawn(name, *args, user=None):
-        env = dict(os.environ)
-        if user:
-            env[PASSWORD_ENV] = USERS[user]
-            args = (*args, "--user", user)
-        return group.spawn(name, *args, env=env)
-
+    ep = f"tls/127.0.0.1:{free_port()}"
+    group = ProcessGroup(d, tail=3000, suffix=f"-{ep.rsplit(':', 1)[1]}")
     try:
-        spawn("router", "router", "--zenoh-config", "router-secure.json5", "--listen", ep)
-        _wait_open(d, ep)
-        yield ep, spawn
+        group.spawn("router", "router", "--zenoh-config", "router-secure.json5", "--listen", ep)
+        t0 = time.time()
+        while True:
+            try:
+                session(d, "observer-secure.json5", ep).close()
+                break
+            except SessionError:
+                if time.time() - t0 > 30:
+                    raise
+                time.sleep(0.2)
+        yield ep, group.spawn
     finally:
         group.close()
 
 
-def client(d, ep, user=None, password=None, ca=True):
-    tls = {"root_ca_certificate": str(d / "certs" / "ca.pem")} if ca else None
-    if user and password is None:
-        password = USERS[user]
-    return open_session("client", connect=[ep], tls=tls, user=user, password=password)
-
-
-def _wait_open(d, ep, timeout=30):
-    t0 = time.time()
-    while True:
-        try:
-            client(d, ep, "observer").close()
-            return
-        except SessionError:
-            if time.time() - t0 > timeout:
-                raise
-            time.sleep(0.2)
-
-
-def test_tls_and_user_password_keep_strangers_out(secure_dir):
+def test_shipped_secure_configs_work_unmodified_and_keep_strangers_out(secure_dir):
     d = secure_dir
-    with secure_router(d) as (ep, spawn):
-        client(d, ep, "observer").close()  # the right CA and credentials get in
-        with pytest.raises(SessionError):
-            client(d, ep)  # no credentials
-        with pytest.raises(SessionError):
-            client(d, ep, "controller", "wrong password")
-        with pytest.raises(SessionError):
-            client(d, ep, "observer", ca=False)  # cannot verify the server without the CA
-        with pytest.raises(SessionError):
-            open_session("client", connect=[ep.replace("tls/", "tcp/")], user="observer", password=USERS["observer"])
+    with secure_router(d) as (ep, _):
+        for cfg in ("client-secure.json5", "plant-secure.json5", "observer-secure.json5", "operator-secure.json5"):
+            session(d, cfg, ep).close()  # each shipped identity gets in as shipped
+        ca = {"root_ca_certificate": str(d / "certs" / "ca.pem")}
+        with pytest.raises(SessionError):  # user/password alone: no client certificate
+            open_session("client", connect=[ep], tls=ca, user="observer", password="change-me-observer")
+        with pytest.raises(SessionError):  # the right certificate, a wrong password
+            session(d, "observer-secure.json5", ep, user="observer", password="wrong")
+        with pytest.raises(SessionError):  # a certificate from another CA
+            session(d, "observer-secure.json5", ep,
+                    tls={"connect_certificate": str(d / "certs" / "stranger.pem"),
+                         "connect_private_key": str(d / "certs" / "stranger.key")})
+        with pytest.raises(SessionError):  # plain TCP
+            open_session("client", connect=[ep.replace("tls/", "tcp/")], user="observer",
+                         password="change-me-observer")
 
 
 def test_only_the_controller_identity_can_drive_the_robot(secure_dir):
+    """An observer (authenticated, not authorised) puts commands, forged high-seq states, events and
+    a fake controller token: none has any effect; the controller identity drives."""
     d = secure_dir
+    k = wire.keys()
     with secure_router(d) as (ep, spawn):
-        common = ("--connect", ep, "--mode", "client", "--tls-root-ca", "certs/ca.pem")
-        plant = spawn("plant", "plant", "paper-circle", "--duration", "60", "--record", "plant.npz", *common,
-                      user="plant")
-        k = wire.keys()
-        obs = client(d, ep, "observer")
+        plant = spawn("plant", "plant", "paper-circle", "--duration", "60", "--record", "plant.npz",
+                      "--zenoh-config", "plant-secure.json5", "--connect", ep)
+        obs = session(d, "observer-secure.json5", ep)
         try:
-            states = []
+            states, tele = [], []
             obs.declare_subscriber(k.state, lambda s: states.append(wire.decode_state(s.payload.to_bytes())))
+            obs.declare_subscriber(k.telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
             t0 = time.time()
             while not states and time.time() - t0 < 60:
                 time.sleep(0.05)
             assert states, "the observer may read the robot's state"
-            # an authenticated but unauthorised user tries to drive: valid, fresh commands at full torque
+            fake = obs.liveliness().declare_token(wire.alive_key(k.alive_controller, 0xDEADBEEF))
             evil = 424242
-            for i in range(300):
-                obs.put(k.cmd, wire.encode_cmd(wire.CmdMsg(i + 1, states[-1].seq, 0.0, np.full(9, 15.0), epoch=evil)))
+
+            def attack(i):
+                s = states[-1]
+                obs.put(k.cmd, wire.encode_cmd(wire.CmdMsg(10**6 + i, s.seq, 0.0, np.full(9, 15.0), epoch=evil)))
+                buf = bytearray(wire.encode_state(s))
+                struct.pack_into("<Q", buf, 16, s.seq + 10**6)
+                obs.put(k.state, bytes(buf))
+                obs.put(k.events, wire.encode_event("estop" if i % 2 else "reset"))
+
+            for i in range(100):
+                attack(i)
                 time.sleep(0.005)
             assert states[-1].t == 0.0, "the robot moved on an unauthorised command"
-            ctl = spawn("controller", "controller", "paper-circle", *common, user="controller")
-            t0 = time.time()
-            while (not states or states[-1].t < 2.0) and time.time() - t0 < 60:
-                obs.put(k.cmd, wire.encode_cmd(wire.CmdMsg(10**6 + len(states), states[-1].seq, 0.0,
-                                                           np.full(9, 15.0), epoch=evil)))
+            # the observer's fake token is refused by the router: the real controller starts and drives
+            ctl = spawn("controller", "controller", "paper-circle", "--zenoh-config", "client-secure.json5",
+                        "--connect", ep, "--record", "ctl.npz")
+            t0, i = time.time(), 100
+            while (not states or states[-1].t < 2.0) and time.time() - t0 < 90 and ctl.poll() is None:
+                attack(i)
+                i += 1
                 time.sleep(0.01)
+            assert ctl.poll() is None, "the controller refused to start (it saw the observer's token?)"
             assert states[-1].t >= 2.0, "the authorised controller drives the robot"
+            fake.undeclare()
         finally:
             obs.close()
-        plant.send_signal(signal.SIGTERM)
-        plant.wait(20)
-        ctl.send_signal(signal.SIGTERM)
-        ctl.wait(20)
+        plant.terminate()
+        assert plant.wait(20) == 0
+        ctl.terminate()
+        assert ctl.wait(20) == 0
     rec = np.load(d / "plant.npz")
-    assert len(rec["t"]) >= 2000
-    assert not np.any(rec["cmd_epoch"] == evil)
-    assert np.mean(rec["u_norm"] > 0) > 0.9 and np.max(np.abs(rec["u"])) < 15.0
-    assert set(np.unique(rec["cmd_epoch"])) - {0} and len(set(np.unique(rec["cmd_epoch"])) - {0}) == 1
+    un, ep_ = rec["u_norm"], rec["cmd_epoch"]
+    assert not np.any(ep_ == evil), "a command of the observer was applied"
+    drivers = set(np.unique(ep_[un > 0]).tolist())
+    assert len(drivers) == 1, "the one controller drove"
+    assert not np.any(rec["flags"] & wire.ESTOP), "the observer's estop event reached the robot"
+    assert np.max(np.abs(rec["u"])) < 15.0
+    st = json.loads(str(np.load(d / "ctl.npz")["stats"]))
+    assert st["jump"] == 0 and st["foreign"] == 0 and st["bad"] == 0, "a forged state reached the controller"
+    assert all(x.values["state_seq"] < 10**6 for x in tele)
