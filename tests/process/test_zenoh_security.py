@@ -10,10 +10,10 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from support.procs import ProcessGroup, free_port
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.zenoh.session import SessionError, open_session
-from support.procs import ProcessGroup, free_port
 
 SHIPPED = ("router-secure.json5", "client-secure.json5", "plant-secure.json5", "observer-secure.json5",
            "operator-secure.json5", "users.example.txt")
