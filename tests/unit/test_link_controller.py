@@ -193,3 +193,51 @@ def test_metrics_window_is_the_scenario_window():
         m.add(t, 2.0 if t < 300 else 0.5, 1.0, 1.0, math.nan)
     v = m.values()
     assert v["P1"] == pytest.approx(0.5) and v["P3"] == 1.0 and v["P4"] == pytest.approx(1.0)
+
+
+def _robot_time_run(robot_period, drop, duration=60.0):
+    """Plant at robot_period, controller at the scenario's 1 kHz behind the link rules; P1 over [30, 60] s.
+
+    In process on purpose: the claim is the controller's arithmetic (its compensators advance
+    by the robot-time step between the states it gets), not the transport.
+    """
+    from snakevhc.control.controller import Controller
+    from snakevhc.control.metrics import compute_metrics
+    from snakevhc.sim.plant import Plant
+    ov = ["initial.p=[-2.5, 0.0]", f"duration={duration}", f"window_start={duration / 2}"]
+    sc = load_scenario("paper-circle", ov)
+    plant = Plant(load_scenario("paper-circle", ov + [f"control_period={robot_period}"]))
+    ctrl, link = Controller(sc), ControllerLink(sc.robot.N, sc.control_period)
+    rng = np.random.default_rng(1)
+    u, ts, hs, dts, seq = np.zeros(sc.robot.N - 1), [], [], set(), 0
+    while plant.t < duration - 1e-9:
+        seq += 1
+        y = plant.measure()
+        if rng.random() >= drop and link.offer(seq, plant.t, 0, 1, now=plant.t).action == ANSWER:
+            u, tele = ctrl.step(y, plant.t)  # a dropped state: the robot holds the last command
+            ts.append(plant.t)
+            hs.append(tele["h"])
+            if len(ts) > 1:  # the first step after construction advances by control_period
+                dts.add(round(ctrl.dt_last / robot_period, 6))
+        plant.apply(u)
+    z = np.zeros(len(ts))
+    return compute_metrics(np.array(ts), np.array(hs), z, z, z, duration / 2).P1, dts
+
+
+def _has_robot_time():
+    from snakevhc.control.controller import Controller
+    return hasattr(Controller(load_scenario("paper-circle")), "dt_last")
+
+
+@pytest.mark.xfail(not _has_robot_time(), strict=True,
+                   reason="needs Controller.step advancing by robot time (dt_last): the runtime core's Controller")
+def test_robot_time_drives_the_controller_with_dropped_states_and_slower_robots():
+    """Paper circle: 20 % of states dropped, robot at 500 Hz and 200 Hz: P1 within 10 % of the 1 kHz run."""
+    ref, dts = _robot_time_run(1e-3, 0.0)
+    assert dts == {1.0}
+    p1, dts = _robot_time_run(1e-3, 0.2)
+    assert abs(p1 / ref - 1) < 0.1 and {2.0, 3.0} <= dts  # steps of 2T, 3T after lost states
+    for robot_period in (2e-3, 5e-3):
+        p1, dts = _robot_time_run(robot_period, 0.0)
+        assert abs(p1 / ref - 1) < 0.1, (robot_period, p1, ref)
+        assert dts == {1.0}  # dt = the robot's period
