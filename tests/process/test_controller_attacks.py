@@ -109,6 +109,9 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
     assert wall[(ep_ == owner) & (un > 0)].min() < t_attack and wall[ep_ == successor].min() > t_kill
     # the owner kept driving while the forged states came (the contract: answered, not how often on time)
     assert np.any((ep_ == owner) & (un > 0) & (wall > t_attack + 0.5) & (wall < t_attack_end))
-    # once the owner has been dead longer than the watchdog, no command is applied until the successor's
-    gap = (wall > t_kill + WATCHDOG + 0.02) & (wall < wall[ep_ == successor].min())
-    assert gap.sum() > 0 and np.all(un[gap] == 0) and np.all(d["flags"][gap] & wire.WATCHDOG_TRIPPED)
+    # once the owner has been dead longer than the watchdog, none of its commands is applied, and the
+    # robot holds zero torque (watchdog flag set) until the successor's first command
+    late = wall > t_kill + WATCHDOG + 0.02
+    assert np.any(ep_[wall < t_kill] == owner) and not np.any(late & (ep_ == owner))
+    gap = late & (wall < wall[ep_ == successor].min())
+    assert np.all(un[gap] == 0) and np.all(d["flags"][gap] & wire.WATCHDOG_TRIPPED)
