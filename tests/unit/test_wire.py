@@ -261,3 +261,54 @@ def test_rate_estimator_follows_a_sinusoid():
     assert np.allclose(y[12:], 1.0)
     with pytest.raises(ValueError):
         RateFilter(tau=-1.0)
+
+
+def test_hot_path_state_decoder_matches_decode_state_and_refuses_what_it_refuses():
+    dec = wire.StateDecoder(10)
+    y0 = dec.y
+    for rates in (True, False):
+        m = _state(rates=rates)
+        b = wire.encode_state(m)
+        seq, t, flags, epoch, has = dec.decode(b)
+        y, has_ref = wire.measurement_from_state(wire.decode_state(b))
+        assert (seq, t, flags, epoch, has) == (m.seq, m.t, wire.decode_state(b).flags, 99, has_ref)
+        assert dec.y is y0 and dec.y.tobytes() == y.tobytes()  # filled in place, bit-exact
+    good = wire.encode_state(_state())
+    before = dec.y.copy()
+    for bad in (good[:-8], good[:40] + np.array([np.nan]).tobytes() + good[48:],
+                good[:40] + np.array([np.inf]).tobytes() + good[48:], wire.encode_state(_state(n=5)),
+                good[:12] + struct.pack("<I", 1) + good[16:], good[:3] + b"\x02" + good[4:], b"SV"):
+        with pytest.raises(wire.WireError):
+            dec.decode(bad)
+        assert dec.y.tobytes() == before.tobytes()
+
+
+def test_reserved_header_word_must_be_zero():
+    b = wire.encode_cmd(wire.CmdMsg(1, 1, 0.0, np.zeros(9)))
+    forged = b[:12] + struct.pack("<I", 7) + b[16:]
+    for decode in (wire.decode_cmd, wire.peek_header):
+        with pytest.raises(wire.WireError, match="reserved"):
+            decode(forged)
+    assert wire.peek_header(b) == (wire.TYPE_CMD, 9, 0, 0, 1, 0.0)
+
+
+def test_hot_path_cmd_encoder_is_bit_identical_to_encode_cmd():
+    enc = wire.CmdEncoder(9)
+    u = np.linspace(-2.0, 3.0, 9)
+    for flags in (0, wire.CTRL_ESTIMATED_RATES, wire.CTRL_UNUSABLE):
+        a = enc.encode(12, 11, 0.5, u, flags, 2**32 - 1)
+        assert a == wire.encode_cmd(wire.CmdMsg(12, 11, 0.5, u, flags=flags, epoch=2**32 - 1))
+        assert wire.decode_cmd(a).flags == flags
+    with pytest.raises(wire.WireError):
+        enc.encode(13, 12, 0.5, np.full(9, np.nan))
+
+
+def test_per_run_liveliness_keys():
+    k = wire.keys("sim")
+    key = wire.alive_key(k.alive_plant, 0x0BADCAFE)
+    assert key == "snakevhc/sim/alive/plant/0badcafe"
+    assert wire.epoch_of_alive_key(key, k.alive_plant) == 0x0BADCAFE
+    for other in (k.alive_plant, k.alive_plant + "/xyz", k.alive_controller + "/0badcafe", key + "/1"):
+        assert wire.epoch_of_alive_key(other, k.alive_plant) is None
+    with pytest.raises(wire.WireError):
+        wire.alive_key(k.alive_plant, 2**32)
