@@ -9,11 +9,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from snakevhc.app.link import wire
-from snakevhc.sim.plant import Plant
 from snakevhc.app.link.params import ParamsService
-from snakevhc.app.scenario import load_scenario
 from snakevhc.app.link.zenoh.session import build_config
+from snakevhc.app.scenario import load_scenario
 from snakevhc.control.rate_estimator import RateFilter, RateState, fill_rates, rate_step
+from snakevhc.sim.plant import Plant
 
 
 def _state(n=9, rates=True, seq=7, t=0.25, flags=wire.LOCKSTEP):
