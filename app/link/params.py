@@ -135,3 +135,38 @@ def request(session, key: str, body: dict | None = None, timeout: float = 2.0) -
     except Exception as exc:
         return {"ok": False, "error": f"query failed: {exc}"}
     return {"ok": False, "error": f"no reply from {key} within {timeout} s"}
+
+
+class LiveScenario:
+    """The scenario a running node uses, and the one a params request installed for the next step.
+
+    ``current()`` the newest (pending if any); ``propose(sc)`` (from the params callback)
+    refuses a change of robot.N or control_period and calls ``on_noise(raw [noise] table)``
+    when the sensor noise changes; ``take()`` (from the loop) returns the pending scenario
+    once, or None. Thread-safe.
+    """
+
+    def __init__(self, scenario, on_noise=None):
+        self.sc, self.pending, self.on_noise = scenario, None, on_noise
+        self._lock = threading.Lock()
+
+    def current(self):
+        with self._lock:
+            return self.pending or self.sc
+
+    def propose(self, sc) -> None:
+        if sc.robot.N != self.sc.robot.N or sc.control_period != self.sc.control_period:
+            raise ValueError("robot.N and control_period cannot change while running")
+        old = self.current()
+        with self._lock:
+            self.pending = sc
+        if self.on_noise is not None and sc.noise != old.noise:
+            self.on_noise(dict(sc.raw.get("noise", {})))
+
+    def take(self):
+        if self.pending is None:
+            return None
+        with self._lock:
+            sc, self.pending = self.pending, None
+            self.sc = sc
+        return sc

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 SPIN_S = 3e-4       # spin the last 0.3 ms
 _SLEEP_MARGIN = 2e-4  # a sleep of d returns up to this much late on a quiet machine
 
@@ -45,3 +47,22 @@ def bare_timer(seconds: float, period: float = 1e-3, out=None):
             missed += int(d / period)
             t0 = _now() - (k + 1) * period
     return late, missed
+
+
+class LatencyRing:
+    """The last ``size`` latencies [s] in a preallocated ring; percentiles in ms."""
+
+    def __init__(self, size: int = 1 << 17):
+        self.buf = np.zeros(size)
+        self.n = 0
+
+    def add(self, s: float) -> None:
+        self.buf[self.n % len(self.buf)] = s
+        self.n += 1
+
+    def values(self):
+        return self.buf[:min(self.n, len(self.buf))]
+
+    def ms(self, q) -> list:
+        v = self.values()
+        return (np.percentile(v, q) * 1e3).tolist() if len(v) else [float("nan")] * len(q)
