@@ -115,3 +115,57 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
     assert np.any(ep_[wall < t_kill] == owner) and not np.any(late & (ep_ == owner))
     gap = late & (wall < wall[ep_ == successor].min())
     assert np.all(un[gap] == 0) and np.all(d["flags"][gap] & wire.WATCHDOG_TRIPPED)
+
+
+def test_claim_names_the_owner_and_the_lower_epoch_wins_a_simultaneous_claim(monkeypatch):
+    """The ownership claim over real Zenoh sessions (no processes): refuse, wait, and the tie-break."""
+    import threading
+
+    from snakevhc.app.link.zenoh import ownership
+    from snakevhc.app.link.zenoh.ownership import OwnershipError, claim, held_tokens
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    k = wire.keys("claims")
+    hub = open_session("router", listen=[ep])
+    a, b = open_session("client", connect=[ep]), open_session("client", connect=[ep])
+    try:
+        stop, said = threading.Event(), []
+        tokens = claim(a, k, 0x20, False, said.append, stop)
+        time.sleep(0.2)
+        assert wire.alive_key(k.alive_controller, 0x20) in held_tokens(b, k.alive_controller)
+        with pytest.raises(OwnershipError, match="alive/controller"):
+            claim(b, k, 0x10, False, said.append, stop)
+        for tok in tokens:
+            tok.undeclare()
+        # a rival claiming in the same instant (its token not yet visible at our first look), with a
+        # lower epoch: we withdraw our tokens and refuse; with a higher epoch: we keep the robot
+        rival = b.liveliness().declare_token(wire.alive_key(k.alive_controller, 0x01))
+        time.sleep(0.2)
+        first = {"n": 0}
+
+        def late_view(session, prefix, timeout=1.0):
+            first["n"] += 1
+            return [] if first["n"] == 1 else held_tokens(session, prefix, timeout)
+
+        monkeypatch.setattr(ownership, "held_tokens", late_view)
+        with pytest.raises(OwnershipError, match="same moment"):
+            claim(a, k, 0x30, False, said.append, stop)
+        time.sleep(0.2)
+        assert wire.alive_key(k.alive_controller, 0x30) not in held_tokens(b, k.alive_controller)
+        first["n"] = 0
+        rival.undeclare()
+        monkeypatch.undo()
+        time.sleep(0.2)
+        # --wait: blocks while a token is held, takes over once it is gone
+        holder = b.liveliness().declare_token(k.alive_controller)
+        time.sleep(0.2)
+        got = []
+        th = threading.Thread(target=lambda: got.append(claim(a, k, 0x40, True, said.append, stop)))
+        th.start()
+        time.sleep(1.0)
+        assert not got and any("waiting" in s for s in said)
+        holder.undeclare()
+        th.join(10)
+        assert got and got[0] and wire.alive_key(k.alive_controller, 0x40) in held_tokens(b, k.alive_controller)
+    finally:
+        for s in (a, b, hub):
+            s.close()

@@ -160,3 +160,22 @@ def test_only_the_controller_identity_can_drive_the_robot(secure_dir):
     st = json.loads(str(np.load(d / "ctl.npz")["stats"]))
     assert st["jump"] == 0 and st["foreign"] == 0 and st["bad"] == 0, "a forged state reached the controller"
     assert all(x.values["state_seq"] < 10**6 for x in tele)
+
+
+def test_a_controller_with_the_shipped_config_waits_for_its_router(secure_dir):
+    """--zenoh-config: the controller does not exit when the router is not up yet; it connects once it is."""
+    d = secure_dir
+    ep = f"tls/127.0.0.1:{free_port()}"
+    group = ProcessGroup(d, tail=3000, suffix="-wait")
+    try:
+        ctl = group.spawn("controller", "controller", "paper-circle", "--zenoh-config", "client-secure.json5",
+                          "--connect", ep)
+        time.sleep(3.0)
+        assert ctl.poll() is None, "the controller exited instead of waiting for its router"
+        group.spawn("router", "router", "--zenoh-config", "router-secure.json5", "--listen", ep)
+        t0 = time.time()
+        while "owns robot" not in ctl.logfile.read_text():
+            assert ctl.poll() is None and time.time() - t0 < 60, "the controller never connected"
+            time.sleep(0.2)
+    finally:
+        group.close()
