@@ -241,3 +241,20 @@ def test_robot_time_drives_the_controller_with_dropped_states_and_slower_robots(
         p1, dts = _robot_time_run(robot_period, 0.0)
         assert abs(p1 / ref - 1) < 0.1, (robot_period, p1, ref)
         assert dts == {1.0}  # dt = the robot's period
+
+
+def test_live_scenario_hands_over_a_params_change_once_and_refuses_restart_keys():
+    from snakevhc.app.link.params import LiveScenario
+    sc = load_scenario("paper-circle")
+    noise = []
+    live = LiveScenario(sc, noise.append)
+    assert live.take() is None and live.current() is sc
+    new = sc.with_overrides({"gains.K_tran": 0.7})
+    live.propose(new)
+    assert live.current() is new and not noise
+    assert live.take() is new and live.take() is None and live.current() is new
+    live.propose(new.with_overrides({"noise.sigma_theta": 0.01}))
+    assert noise and noise[-1]["sigma_theta"] == 0.01
+    for bad in ({"control_period": 0.002}, {"robot.N": 8}):
+        with pytest.raises(ValueError, match="cannot change"):
+            live.propose(load_scenario("paper-circle", [f"{k}={v}" for k, v in bad.items()]))
