@@ -86,6 +86,22 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
         assert all(x.values["state_seq"] < 10**6 for x in tele), "the controller obeyed a forged seq"
         _wait(lambda: "dropped jump state" in a.logfile.read_text(), 10, "the owner logging the seq jump")
 
+        # states of the bound run the controller cannot use: answered with zero torque, and said why
+        for _ in range(20):
+            real = [x for x in states if x.seq < 10**6][-1]
+            ahead = wire.StateMsg(real.seq + 3, real.t + 3e-3, real.phi, real.theta_N, real.head, real.rates,
+                                  real.flags | wire.DIVERGED, real.epoch)
+            obs.put(k.state, wire.encode_state(ahead))
+            bad = bytearray(wire.encode_state(wire.StateMsg(real.seq + 6, real.t + 6e-3, real.phi, real.theta_N,
+                                                            real.head, real.rates, real.flags, real.epoch)))
+            bad[40:48] = struct.pack("<d", float("nan"))
+            obs.put(k.state, bytes(bad))
+            time.sleep(0.02)
+        _wait(lambda: "unusable (diverged)" in a.logfile.read_text()
+              and "unusable (malformed: non-finite value in state)" in a.logfile.read_text(), 10,
+              "the owner refusing unusable states")
+        assert a.poll() is None and plant.poll() is None
+
         time.sleep(0.5)
         t_kill = time.time()
         a.kill()  # SIGKILL
