@@ -178,6 +178,22 @@ class ControllerLink:
         return Verdict(REFUSE, reason)
 
 
+def read_state(dec: wire.StateDecoder, buf):
+    """Decode a state message into ``dec.y``: (seq, t, flags, epoch, has_rates, why), why "" if usable.
+
+    A message whose state header is sound but whose payload is not (wrong joint count,
+    non-finite values) comes back with the reason in ``why`` (the link may refuse it, with zero
+    torque); anything that is not a usable state header raises WireError.
+    """
+    try:
+        return (*dec.decode(buf), "")
+    except wire.WireError as exc:
+        typ, _, flags, epoch, seq, t = wire.peek_header(buf)
+        if typ != wire.TYPE_STATE:
+            raise
+        return seq, t, flags, epoch, True, str(exc)
+
+
 def safe_torque(u, u_max: float = math.inf):
     """(u, ok): u clipped to +-u_max if it is finite, else zero torque and ok False."""
     u = np.asarray(u, float)

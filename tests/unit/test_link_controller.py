@@ -258,3 +258,19 @@ def test_live_scenario_hands_over_a_params_change_once_and_refuses_restart_keys(
     for bad in ({"control_period": 0.002}, {"robot.N": 8}):
         with pytest.raises(ValueError, match="cannot change"):
             live.propose(load_scenario("paper-circle", [f"{k}={v}" for k, v in bad.items()]))
+
+
+def test_read_state_separates_unusable_payloads_of_a_sound_header_from_garbage():
+    from snakevhc.app.link.controller_side import read_state
+    from snakevhc.sim.plant import Plant
+    sc = load_scenario("paper-circle")
+    dec = wire.StateDecoder(sc.robot.N)
+    good = wire.encode_state_y(4, 0.5, sc.robot.N, Plant(sc).measure(), epoch=9)
+    assert read_state(dec, good) == (4, 0.5, wire.HAS_RATES, 9, True, "")
+    nan = good[:40] + np.array([np.nan]).tobytes() + good[48:]
+    seq, t, _, epoch, _, why = read_state(dec, nan)
+    assert (seq, t, epoch) == (4, 0.5, 9) and "non-finite" in why
+    cmd = wire.encode_cmd(wire.CmdMsg(1, 1, 0.0, np.zeros(9)))
+    for garbage in (b"", b"SV\x01", good[:2] + b"\x07" + good[3:], cmd):
+        with pytest.raises(wire.WireError):
+            read_state(dec, garbage)

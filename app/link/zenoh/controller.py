@@ -18,7 +18,15 @@ import numpy as np
 import zenoh
 
 from snakevhc.app.link import wire
-from snakevhc.app.link.controller_side import DROP, REFUSE, RESEND, ControllerLink, running_metrics, safe_torque
+from snakevhc.app.link.controller_side import (
+    DROP,
+    REFUSE,
+    RESEND,
+    ControllerLink,
+    read_state,
+    running_metrics,
+    safe_torque,
+)
 from snakevhc.app.link.params import LiveScenario, ParamsService
 from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.link.zenoh import session as zs
@@ -105,19 +113,12 @@ class ControllerNode:
                 ann, self.announces = self.announces, []
             for e, alive in ann:
                 link.announce(e, alive)
-        usable, why, typ = True, "", wire.TYPE_STATE
         try:
-            seq, t, flags, epoch, has_rates = self.dec.decode(buf)
+            seq, t, flags, epoch, has_rates, why = read_state(self.dec, buf)
         except wire.WireError as exc:
-            try:
-                typ, _, flags, epoch, seq, t = wire.peek_header(buf)
-            except wire.WireError:
-                typ = None
-            usable, why, has_rates = False, str(exc), True
-            if typ != wire.TYPE_STATE:
-                link.bad()
-                return self.log.note("bad", f"dropped bad state message ({link.n_bad} so far): {exc}")
-        v = link.offer(seq, t, flags, epoch, usable, t_rx)
+            link.bad()
+            return self.log.note("bad", f"dropped bad state message ({link.n_bad} so far): {exc}")
+        v = link.offer(seq, t, flags, epoch, not why, t_rx)
         if v.action == DROP:
             if v.reason != "duplicate":
                 self.log.note(v.reason, f"dropped {v.reason} state (seq {seq}, run {epoch:08x}; bound to "
