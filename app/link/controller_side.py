@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from snakevhc.app.link import wire
+from snakevhc.control.metrics import StreamingMetrics
 
 ANSWER, RESEND, REFUSE, DROP = "answer", "resend", "refuse", "drop"
 RESYNC_STATES = 5      # consistent states a new track needs ...
@@ -204,53 +205,6 @@ def safe_torque(u, u_max: float = math.inf):
     return u, True
 
 
-def scenario_window(sc) -> float:
-    """The metrics window start: the scenario's window_start if set, else half its duration."""
-    w = getattr(sc, "window", None)
-    if w is not None and not callable(w):
-        return float(w)
-    return float(sc.window_start) if sc.window_start is not None else 0.5 * float(sc.duration)
-
-
-class _RunningMetrics:
-    """Streaming P1-P4 (section IX) until control.metrics.StreamingMetrics exists: P1/P4 RMS over
-    t >= window_start, P2 last exit of the band |h(0)|/3, P3 peak |u| over the whole run."""
-
-    def __init__(self, window_start):
-        self.ws = float(window_start)
-        self.h0 = None
-        self.n = 0
-        self.sh = self.su = self.sd = 0.0
-        self.p2 = 0.0
-        self.p3 = 0.0
-        self.outside = False
-
-    def add(self, t, h, u_norm, u_absmax, dist=math.nan):
-        if self.h0 is None:
-            self.h0 = abs(h)
-        self.p3 = max(self.p3, u_absmax)
-        if abs(h) > self.h0 / 3.0:
-            self.outside, self.p2 = True, math.inf
-        elif self.outside:
-            self.outside, self.p2 = False, t
-        if t >= self.ws:
-            self.n += 1
-            self.sh += h * h
-            self.su += u_norm * u_norm
-            self.sd += dist * dist
-
-    def values(self):
-        nan = math.nan
-        if not self.n:
-            return dict(P1=nan, P2=self.p2, P3=self.p3, P4=nan, rms_dist=nan)
-        return dict(P1=math.sqrt(self.sh / self.n), P2=self.p2, P3=self.p3, P4=math.sqrt(self.su / self.n),
-                    rms_dist=math.sqrt(self.sd / self.n))
-
-
 def running_metrics(sc):
-    """Streaming P1-P4 over the scenario's window (control.metrics.StreamingMetrics when present)."""
-    try:
-        from snakevhc.control.metrics import StreamingMetrics
-    except ImportError:
-        StreamingMetrics = _RunningMetrics
-    return StreamingMetrics(scenario_window(sc))
+    """Streaming P1-P4 over the scenario's window (``Scenario.window``)."""
+    return StreamingMetrics(sc.window)

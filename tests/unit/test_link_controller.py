@@ -13,7 +13,6 @@ from snakevhc.app.link.controller_side import (
     ControllerLink,
     running_metrics,
     safe_torque,
-    scenario_window,
 )
 from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.scenario import load_scenario
@@ -182,11 +181,10 @@ def test_rate_limited_log_folds_repeats_into_the_next_line():
 def test_metrics_window_is_the_scenario_window():
     from snakevhc.app.scenario.schema import from_dict, load_raw
     raw = load_raw("paper-circle")
-    raw.pop("window_start")
     raw["duration"] = 10.0
-    assert scenario_window(from_dict(raw)) == 5.0
+    assert from_dict(raw).window == 5.0
     sc = load_scenario("paper-circle")
-    assert scenario_window(sc) == 300.0
+    assert sc.window == 300.0
     m = running_metrics(sc)
     for k in range(1000):
         t = k * 0.6
@@ -224,13 +222,6 @@ def _robot_time_run(robot_period, drop, duration=60.0):
     return compute_metrics(np.array(ts), np.array(hs), z, z, z, duration / 2).P1, dts
 
 
-def _has_robot_time():
-    from snakevhc.control.controller import Controller
-    return hasattr(Controller(load_scenario("paper-circle")), "dt_last")
-
-
-@pytest.mark.xfail(not _has_robot_time(), strict=True,
-                   reason="needs Controller.step advancing by robot time (dt_last): the runtime core's Controller")
 def test_robot_time_drives_the_controller_with_dropped_states_and_slower_robots():
     """Paper circle: 20 % of states dropped, robot at 500 Hz and 200 Hz: P1 within 10 % of the 1 kHz run."""
     ref, dts = _robot_time_run(1e-3, 0.0)
