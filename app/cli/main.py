@@ -3,8 +3,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import sys
+
+from snakevhc.app.cli import validate as v
 
 # Subcommands that live in their own modules; each module has add_parser(subparsers).
 PLUGIN_COMMANDS = {
@@ -12,6 +15,7 @@ PLUGIN_COMMANDS = {
     "controller": "snakevhc.app.cli.nodes",
     "router": "snakevhc.app.cli.nodes",
     "serve": "snakevhc.app.cli.serve",
+    "warmup": "snakevhc.app.cli.warmup",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {
@@ -20,6 +24,9 @@ BENCH_TARGETS = {
     "dashboard": "snakevhc.app.bench.dashboard",
     "paths": "snakevhc.app.bench.paths",
 }
+# bench target -> (module it needs, how to get it)
+BENCH_NEEDS = {"dashboard": ("playwright", "pip install 'snakevhc[bench]' and Debian's chromium "
+                                           "(apt-get install chromium)")}
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -29,26 +36,38 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field, e.g. --set noise.sigma_theta=0.07 (repeatable)")
 
 
+def load_checked(args, prog: str = "snakevhc"):
+    """The scenario of ``args.scenario`` and ``args.overrides``; its path's warnings go to stderr."""
+    from snakevhc.app.scenario import load_scenario
+    from snakevhc.control.paths.validation import path_warnings
+    sc = load_scenario(args.scenario, args.overrides)
+    for w in path_warnings(sc.path):
+        print(f"{prog}: warning: path: {w}", file=sys.stderr, flush=True)
+    return sc
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    ap = argparse.ArgumentParser(prog="snakevhc", description=(
+    ap = v.OneLineParser(prog="snakevhc", description=(
         "Simulate, tune and drive planar snake robots with the VHC maneuvering controller "
-        "(Mohammadi, Rezapour, Maggiore, Pettersen). With no command: serve the dashboard."))
+        "(Mohammadi, Rezapour, Maggiore, Pettersen). With no command, or with only options: "
+        "serve the dashboard (`snakevhc --port 8099` = `snakevhc serve --port 8099`)."))
     sub = ap.add_subparsers(dest="command")
 
     run = sub.add_parser("run", help="run a scenario headless and print P1-P4")
     add_scenario_args(run)
     run.add_argument("--json", action="store_true", help="print one JSON object")
-    run.add_argument("--out", metavar="FILE", help="write the per-period records to FILE.npz or FILE.csv")
+    run.add_argument("--out", metavar="FILE", type=v.out_file,
+                     help="write the per-period records to FILE.npz or FILE.csv (its folder must exist)")
     run.add_argument("--every", type=int, default=10, metavar="K",
                      help="with --out: keep every K-th period (default 10; 1 keeps all)")
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's Table III or IV")
     rep.add_argument("table", choices=["table3", "table4"])
-    rep.add_argument("--seeds", type=int, default=10, help="seeds for the noisy tests (default 10)")
-    rep.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
-    rep.add_argument("--duration", type=float, default=None, help="override the 600 s run length")
-    rep.add_argument("--json", action="store_true")
+    rep.add_argument("--seeds", type=v.positive_int, default=10, help="seeds for the noisy tests (default 10)")
+    rep.add_argument("--jobs", type=v.nonneg_int, default=0, help="worker processes (default 0: all cores)")
+    rep.add_argument("--duration", type=v.duration, default=None, help="override the 600 s run length")
+    rep.add_argument("--json", action="store_true", help="print one JSON object (null where a value is infinite)")
 
     bench = sub.add_parser("bench", help="benchmarks: core (default), paths, zenoh, dashboard")
     bench.add_argument("target", nargs="?", default="core", choices=sorted(BENCH_TARGETS))
@@ -58,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
     seen = set()
-    for name, mod in PLUGIN_COMMANDS.items():
+    for mod in PLUGIN_COMMANDS.values():
         if mod in seen:
             continue
         seen.add(mod)
@@ -71,11 +90,18 @@ def main(argv=None) -> int:
     """Entry point of the ``snakevhc`` console script."""
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = build_parser()
-    if not argv:
-        argv = ["serve"] if _has_command(ap, "serve") else ["--help"]
+    if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help")):
+        argv = ["serve", *argv] if _has_command(ap, "serve") else ["--help"]  # bare `snakevhc [serve options]`
     args = ap.parse_args(argv)
-    from snakevhc.app.scenario import ScenarioError
+    prog = f"snakevhc {args.command}" if args.command else "snakevhc"
+    errors = v.user_error_types()
     try:
+        v.check_args(args)
+        if args.command == "run":
+            load_checked(args, prog)  # bad input and path warnings before anything compiles
+        if args.command in ("run", "reproduce"):
+            from snakevhc.app.cli.warmup import announce_if_cold
+            announce_if_cold(prog)
         if args.command == "run":
             from snakevhc.app.cli.run import cmd_run
             return cmd_run(args)
@@ -83,6 +109,9 @@ def main(argv=None) -> int:
             from snakevhc.app.cli.run import cmd_reproduce
             return cmd_reproduce(args)
         if args.command == "bench":
+            need = BENCH_NEEDS.get(args.target)
+            if need and importlib.util.find_spec(need[0]) is None:
+                raise v.UserError(f"bench {args.target} needs {need[0]}, which is not installed: {need[1]}")
             mod = importlib.import_module(BENCH_TARGETS[args.target])
             res = mod.bench_main(args)
             if args.json:
@@ -97,9 +126,8 @@ def main(argv=None) -> int:
             return int(args.func(args) or 0)
         ap.print_help()
         return 2
-    except ScenarioError as exc:
-        print(f"snakevhc: error: {exc}", file=sys.stderr)
-        return 2
+    except errors as exc:
+        return v.report(exc, prog)
     except KeyboardInterrupt:
         return 130
 

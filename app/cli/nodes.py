@@ -5,13 +5,15 @@ import os
 import sys
 import threading
 
-from snakevhc.app.link.zenoh import session as zsession
+from snakevhc.app.cli import validate as v
 from snakevhc.app.cli.main import add_scenario_args
+from snakevhc.app.link.zenoh import session as zsession
 
 
 def _scenario_args(p):
     add_scenario_args(p)
-    p.add_argument("--robot", default="sim", help="robot id in the key expressions snakevhc/<robot>/... (default sim)")
+    p.add_argument("--robot", type=v.robot_id, default="sim",
+                   help="robot id in the key expressions snakevhc/<robot>/... (default sim)")
     p.add_argument("--quiet", action="store_true", help="no log lines on stderr")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P",
                    help="run the loop with SCHED_FIFO priority P (1-99; needs the privilege; default off)")
@@ -27,7 +29,8 @@ def add_parser(subparsers) -> None:
     m.add_argument("--realtime", action="store_true", help="run on the wall clock, latest command held (default)")
     p.add_argument("--watchdog", type=float, default=0.05, metavar="S",
                    help="zero torque when no command arrived within S seconds (default 0.05)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop at robot time S (default: scenario)")
+    p.add_argument("--duration", type=v.duration, default=None, metavar="S",
+                   help="stop at robot time S (default: scenario)")
     p.add_argument("--no-rates", action="store_true", help="send only angles and head position (encoders + camera)")
     p.add_argument("--record", metavar="FILE.npz", help="on exit, save per-period torques, flags, final state, latencies")
     p.add_argument("--drop-state", type=float, default=0.0, metavar="P",
@@ -73,9 +76,9 @@ def _open(args):
 
 
 def cmd_plant(args) -> int:
-    from snakevhc.app.scenario import load_scenario
+    from snakevhc.app.cli.main import load_checked
     from snakevhc.app.link.zenoh.plant import PlantNode
-    sc = load_scenario(args.scenario, args.overrides)
+    sc = load_checked(args, "snakevhc plant")
     if not 0.0 <= args.drop_state < 1.0 or not args.watchdog > 0:
         print("snakevhc: error: --drop-state must be in [0, 1) and --watchdog > 0", file=sys.stderr)
         return 2
@@ -89,10 +92,10 @@ def cmd_plant(args) -> int:
 
 
 def cmd_controller(args) -> int:
-    from snakevhc.app.scenario import load_scenario
+    from snakevhc.app.cli.main import load_checked
     from snakevhc.app.link.zenoh.controller import ControllerNode
     from snakevhc.control.rate_estimator import RateFilter
-    sc = load_scenario(args.scenario, args.overrides)
+    sc = load_checked(args, "snakevhc controller")
     try:
         rf = RateFilter(tau=args.rate_tau, n_angles=sc.robot.N)
     except ValueError as exc:

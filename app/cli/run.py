@@ -6,7 +6,7 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
@@ -141,8 +141,13 @@ def _one(job):
     return (m.P1, m.P2, m.P3, m.P4, res.ok)
 
 
-def reproduce(table: str, seeds: int = 10, jobs: int = 0, duration=None) -> dict:
-    """Run the tests of Table III or IV; returns {test: {"ours": [...], "paper": [...], "runs": n}}."""
+def reproduce(table: str, seeds: int = 10, jobs: int = 0, duration=None, progress=None) -> dict:
+    """Run the tests of Table III or IV; returns {test: {"ours": [...], "paper": [...], "runs": n}}.
+
+    ``progress(done, total, test, seed)`` is called as each run finishes.
+    """
+    if seeds < 1 or jobs < 0:
+        raise ScenarioError(f"reproduce needs seeds >= 1 and jobs >= 0, got seeds={seeds}, jobs={jobs}")
     if table == "table3":
         cases = {t: ("paper-circle", TEST_OVERRIDES[t], t) for t in PAPER_TABLE3}
         paper = PAPER_TABLE3
@@ -157,36 +162,70 @@ def reproduce(table: str, seeds: int = 10, jobs: int = 0, duration=None) -> dict
         n = seeds if t in NOISY else 1
         for s in range(n):
             work.append((name, ov, s, duration))
-            owner.append(key)
+            owner.append((key, s))
     jobs = jobs or os.cpu_count() or 1
+    results = [None] * len(work)
     with ProcessPoolExecutor(max_workers=jobs) as ex:
-        results = list(ex.map(_one, work))
+        futures = {ex.submit(_one, job): i for i, job in enumerate(work)}
+        for done, fut in enumerate(as_completed(futures), 1):
+            i = futures[fut]
+            results[i] = fut.result()
+            if progress is not None:
+                progress(done, len(work), *owner[i])
     out = {}
     for key in cases:
-        rows = [r for r, o in zip(results, owner) if o == key]
+        rows = [r for r, o in zip(results, owner) if o[0] == key]
         arr = np.array([r[:4] for r in rows], float)
         out[key] = {"ours": [float(v) for v in arr.mean(axis=0)], "paper": list(paper[key]),
                     "runs": len(rows), "all_ok": all(r[4] for r in rows)}
     return {"table": table, "results": out, "note": NOTES[table]}
 
 
+def json_safe(obj):
+    """The object with every non-finite float as None (strict JSON has no Infinity or NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def format_table(rep: dict) -> str:
+    """The text that ``snakevhc reproduce`` prints on stdout for a reproduce() result (or its JSON)."""
+    title = "Table III (circle)" if rep["table"] == "table3" else "Table IV (straight line)"
+    lines = [f"{title}: ours (mean over runs) vs the paper",
+             f"{'test':8s} {'runs':>4s} | {'P1':>9s} {'paper':>8s} | {'P2 [s]':>8s} {'paper':>8s} | "
+             f"{'P3 [Nm]':>8s} {'paper':>8s} | {'P4 [Nm]':>8s} {'paper':>8s}"]
+    for key, r in rep["results"].items():
+        o = [math.inf if x is None else x for x in r["ours"]]
+        p = r["paper"]
+        flag = "" if r["all_ok"] else "  (a run diverged)"
+        lines.append(f"{key:8s} {r['runs']:4d} | {o[0]:9.4g} {p[0]:8.4g} | {o[1]:8.4g} {p[1]:8.4g} | "
+                     f"{o[2]:8.4g} {p[2]:8.4g} | {o[3]:8.4g} {p[3]:8.4g}{flag}")
+    lines.append(f"note: {rep['note']}")
+    lines.append("P1, P4 over the second half of the run")
+    return "\n".join(lines) + "\n"
+
+
 def cmd_reproduce(args) -> int:
-    """``snakevhc reproduce table3|table4``."""
+    """``snakevhc reproduce table3|table4``: the table on stdout, one progress line per run on stderr."""
     t0 = time.perf_counter()
-    rep = reproduce(args.table, args.seeds, args.jobs, args.duration)
+    label = "Test " if args.table == "table3" else ""
+
+    def progress(done, total, key, seed):
+        what = f"{label}{key}" + (f" seed {seed}" if key[-1] in NOISY else "")
+        print(f"reproduce {args.table}: [{done}/{total}] {what} done, {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr, flush=True)
+
+    print(f"reproduce {args.table}: {args.seeds} seeds for the noisy tests, "
+          f"{args.jobs or os.cpu_count() or 1} worker processes", file=sys.stderr, flush=True)
+    rep = reproduce(args.table, args.seeds, args.jobs, args.duration, progress=progress)
     rep["wall_s"] = time.perf_counter() - t0
     if args.json:
-        print(json.dumps(rep))
-        return 0
-    title = "Table III (circle)" if args.table == "table3" else "Table IV (straight line)"
-    print(f"{title}: ours (mean over runs) vs the paper")
-    print(f"{'test':8s} {'runs':>4s} | {'P1':>9s} {'paper':>8s} | {'P2 [s]':>8s} {'paper':>8s} | "
-          f"{'P3 [Nm]':>8s} {'paper':>8s} | {'P4 [Nm]':>8s} {'paper':>8s}")
-    for key, r in rep["results"].items():
-        o, p = r["ours"], r["paper"]
-        flag = "" if r["all_ok"] else "  (a run diverged)"
-        print(f"{key:8s} {r['runs']:4d} | {o[0]:9.4g} {p[0]:8.4g} | {o[1]:8.4g} {p[1]:8.4g} | "
-              f"{o[2]:8.4g} {p[2]:8.4g} | {o[3]:8.4g} {p[3]:8.4g}{flag}")
-    print(f"note: {rep['note']}")
-    print(f"P1, P4 over the second half of the run; {rep['wall_s']:.1f} s wall")
+        print(json.dumps(json_safe(rep), allow_nan=False))
+    else:
+        sys.stdout.write(format_table(rep))
+    print(f"reproduce {args.table}: {rep['wall_s']:.1f} s wall", file=sys.stderr, flush=True)
     return 0

@@ -1,15 +1,17 @@
 """`snakevhc serve` (and bare `snakevhc`): the simulated robot, its controller and the dashboard."""
 from __future__ import annotations
 
+import errno
 import ipaddress
-import os
-import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
 import webbrowser
+
+from snakevhc.app.cli import validate as v
+from snakevhc.app.cli.supervisor import Supervisor, SupervisorError, free_port, stop_on_signals
+from snakevhc.app.cli.validate import UserError
 
 MODES = ("local", "nodes-lockstep", "nodes-realtime")
 
@@ -22,8 +24,9 @@ def add_parser(subparsers) -> None:
                                           "http://127.0.0.1:8080. With --connect, attach to a robot elsewhere instead.")
     p.add_argument("--host", default="127.0.0.1",
                    help="address the web page listens on (default 127.0.0.1; anything else exposes it, with a warning)")
-    p.add_argument("--port", type=int, default=8080, help="web port (default 8080; the next free one if busy)")
-    p.add_argument("--robot", default="sim", help="robot id: Zenoh keys snakevhc/<robot>/... (default sim)")
+    p.add_argument("--port", type=v.port, default=8080, help="web port (default 8080; the next free one if busy)")
+    p.add_argument("--robot", type=v.robot_id, default="sim",
+                   help="robot id: Zenoh keys snakevhc/<robot>/... (default sim)")
     p.add_argument("--scenario", default="paper-circle", help="scenario to start with (built-in name or .toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field (repeatable)")
@@ -31,21 +34,16 @@ def add_parser(subparsers) -> None:
                    help="local: plant and controller in one loop process (any time scale); nodes-lockstep / "
                         "nodes-realtime: separate Zenoh plant and controller nodes")
     p.add_argument("--scale", type=float, default=1.0, help="initial time scale (0: as fast as possible)")
-    p.add_argument("--publish-hz", type=float, default=60.0, help="state/telemetry rate of the local loop (default 60)")
+    p.add_argument("--publish-hz", type=v.positive_float, default=60.0,
+                   help="state/telemetry rate of the local loop (default 60)")
     p.add_argument("--no-sim", action="store_true",
                    help="start no robot: only observe (implied by --connect)")
-    p.add_argument("--loop-listen", metavar="ENDPOINT", default=None,
+    p.add_argument("--loop-listen", metavar="ENDPOINT", type=v.endpoint, default=None,
                    help="where the local robot listens for Zenoh (default a free tcp/127.0.0.1 port); "
                         "other observers and scripts can connect there")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     add_session_args(p, role="client")
     p.set_defaults(func=serve)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _is_loopback(host: str) -> bool:
@@ -57,105 +55,121 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
-def _spawn(argv):
-    env = dict(os.environ)
-    return subprocess.Popen([sys.executable, "-m", *argv], env=env, start_new_session=True)
+def check_listen(host: str, port: int) -> None:
+    """UserError unless the page can listen on host:port (a port in use is fine: viser takes the next one)."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (OSError, UnicodeError) as exc:
+        raise UserError(f"--host {host!r} is not an address of this machine ({exc})") from None
+    fam, typ, proto, _, addr = infos[0]
+    with socket.socket(fam, typ, proto) as s:
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE:
+                raise UserError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
-def start_loop(args, endpoint):
+def start_loop(sup: Supervisor, args, endpoint: str) -> None:
     """Child processes that simulate the robot and run its controller, listening on endpoint."""
     ov = sum((["--set", o] for o in args.overrides), [])
     if args.sim_mode == "local":
-        return [_spawn(["snakevhc.app.link.zenoh.local", "--robot", args.robot, "--scenario", args.scenario, *ov,
-                        "--scale", str(args.scale), "--publish-hz", str(args.publish_hz), "--listen", endpoint])]
-    return [_spawn(cmd) for cmd in node_commands(args, endpoint, ov)]
+        sup.start("simulation", "snakevhc.app.link.zenoh.local", "--robot", args.robot, "--scenario", args.scenario,
+                  *ov, "--scale", str(args.scale), "--publish-hz", str(args.publish_hz), "--listen", endpoint)
+        return
+    for name, cmd in zip(("plant", "controller"), node_commands(args, endpoint, ov)):
+        sup.start(name, *cmd)
 
 
-def stop_children(procs, timeout=5.0):
-    """SIGTERM each child we started, then SIGKILL what is left."""
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    t_end = time.time() + timeout
-    for p in procs:
-        try:
-            p.wait(max(0.05, t_end - time.time()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(2)
+WAIT_COMPILE = "waiting for the simulation: compiling kernels (first run only, ~30 s)…"
+WAIT_START = "waiting for the simulation to start…"
 
 
 def serve(args) -> int:
-    """Run until Ctrl-C or SIGTERM; returns an exit code."""
-    import viser
-
+    """Run until Ctrl-C, SIGTERM or SIGHUP; returns an exit code. Bad input raises UserError (exit 2)."""
+    from snakevhc.app.cli.main import load_checked
     from snakevhc.app.link.zenoh.local import scale_value
-    from snakevhc.app.dashboard.observer import Observer
-    from snakevhc.app.dashboard.ui import Dashboard
-    from snakevhc.app.scenario import ScenarioError, load_scenario
-    from snakevhc.app.link.wire import WireError, keys
-    from snakevhc.app.link.zenoh.session import SessionError, open_session, session_config_from_args
 
     try:
-        keys(args.robot)
-        sc = load_scenario(args.scenario, args.overrides)
         scale_value(args.scale)
-    except (ScenarioError, WireError, ValueError) as exc:
-        print(f"snakevhc serve: error: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:
+        raise UserError(f"--scale: {exc}") from None
+    sc = load_checked(args, "snakevhc serve")
+    check_listen(args.host, args.port)
+    observe_only = args.no_sim or bool(args.connect) or bool(args.zenoh_config)
+    cold = False
+    if not observe_only:
+        from snakevhc.app.cli.warmup import announce_if_cold
+        cold = announce_if_cold("snakevhc serve")
     if not _is_loopback(args.host):
         print(f"snakevhc serve: WARNING: the dashboard listens on {args.host}: anyone who can reach this address "
               "can steer the robot. There is no authentication.", file=sys.stderr)
-    observe_only = args.no_sim or bool(args.connect) or bool(args.zenoh_config)
-    procs = []
+
+    import viser
+
+    from snakevhc.app.dashboard.observer import Observer
+    from snakevhc.app.dashboard.ui import SCALES, Dashboard
+    from snakevhc.app.link.zenoh.session import open_session, session_config_from_args
+    from snakevhc.app.scenario import load_scenario
+
+    stop = threading.Event()
+    stop_on_signals(stop)
+    sup = Supervisor("snakevhc serve")
+    session = obs = server = dash = None
+    endpoint = None
     try:
         if observe_only:
             conf = session_config_from_args(args)
         else:
-            endpoint = args.loop_listen or f"tcp/127.0.0.1:{_free_port()}"
-            procs = start_loop(args, endpoint)
+            endpoint = args.loop_listen or f"tcp/127.0.0.1:{free_port()}"
+            if cold:
+                sup.start("warmup", "snakevhc.app.cli.warmup")
+            else:
+                start_loop(sup, args, endpoint)
             conf = dict(mode="peer", listen=[], connect=[endpoint])
         session = open_session(**conf)
-    except (SessionError, OSError) as exc:
-        stop_children(procs)
-        print(f"snakevhc serve: error: {exc}", file=sys.stderr)
-        return 2
-    obs = Observer(session, args.robot)
-    server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
-    dash = None
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
+        obs = Observer(session, args.robot)
+        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
         dash = Dashboard(server, obs, sc, defaults=load_scenario("paper-circle"),
                          can_scale=args.sim_mode == "local" and not observe_only)
-        from snakevhc.app.dashboard.ui import SCALES
-        dash.scale.value = next((k for k, v in SCALES.items() if v == args.scale), "1×")
+        dash.waiting = WAIT_COMPILE if cold else WAIT_START
+        dash.scale.value = next((k for k, val in SCALES.items() if val == args.scale), "1×")
         url = f"http://{args.host if args.host not in ('0.0.0.0', '::') else '127.0.0.1'}:{server.get_port()}"
         print(f"snakevhc dashboard: {url}  (robot '{args.robot}', "
-              f"{'observing' if observe_only else args.sim_mode + ' simulation on ' + conf['connect'][0]}; Ctrl-C to stop)", flush=True)
+              f"{'observing' if observe_only else args.sim_mode + ' simulation on ' + endpoint}; Ctrl-C to stop)",
+              flush=True)
         dash.start()
         threading.Thread(target=_first_sync, args=(dash, stop), daemon=True).start()
         if not args.no_browser:
             threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
         while not stop.is_set():
-            for p in procs:
-                if p.poll() is not None:
-                    print(f"snakevhc serve: the loop process exited with status {p.returncode}", file=sys.stderr)
-                    procs.remove(p)
-                    break
-            stop.wait(0.5)
+            for name, rc in sup.exited():
+                if name == "warmup" and rc == 0:
+                    start_loop(sup, args, endpoint)
+                    dash.waiting = WAIT_START
+                else:
+                    msg = f"the {name} process exited with status {rc}"
+                    print(f"snakevhc serve: {msg}", file=sys.stderr, flush=True)
+                    dash.waiting = msg
+            stop.wait(0.25)
     except KeyboardInterrupt:
         pass
+    except SupervisorError as exc:
+        print(f"snakevhc serve: error: {exc}", file=sys.stderr, flush=True)
+        return 1
     finally:
+        sup.stop()
         if dash is not None:
             dash.stop()
-        server.stop()
-        obs.close()
-        stop_children(procs)
-        try:
-            session.close()
-        except Exception:  # noqa: BLE001
-            pass
+        if server is not None:
+            server.stop()
+        if obs is not None:
+            obs.close()
+        if session is not None:
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001
+                pass
     return 0
 
 

@@ -139,6 +139,7 @@ class Dashboard:
         self._divergence_shown = None
         self._last_msg = ""
         self._epoch = None
+        self.waiting = "waiting"          # status text until the first state (serve: "compiling kernels ...")
         self.widgets = {}                 # dotted key -> (handle, getter, convert)
         self.last_stable = scenario if analyse(scenario).ok else None
         self._debounce = {}               # dotted key -> pending Timer
@@ -728,7 +729,7 @@ class Dashboard:
         age = time.perf_counter() - wall if st is not None else math.inf
         flags = wire.flag_names(st.flags) if st is not None else []
         alive = obs.alive
-        link = "linked" if (alive["plant"] and age < 2.0) else ("no state for %.1f s" % age if st else "waiting")
+        link = "linked" if (alive["plant"] and age < 2.0) else ("no state for %.1f s" % age if st else self.waiting)
         mode = "paused" if "paused" in flags else "running"
         if "estop" in flags:
             mode = "E-STOPPED"

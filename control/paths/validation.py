@@ -9,8 +9,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from snakevhc.sim.jit import njit
 from scipy.spatial import cKDTree
+
+from snakevhc.sim.jit import njit
 
 # Measured with the paper's gait and gains (Table I/II, N = 10, K_tran = 0.6, v = 0.05) on
 # circles h = signed distance of radius R, started on the path (README "Paths"):
@@ -129,15 +130,47 @@ def _validate(points, closed, smoothing):
     if rmin < KINK_RADIUS:
         reasons.append(f"the fitted curve has a kink or cusp (radius of curvature {rmin:.3g} m < {KINK_RADIUS} m); "
                        "spread the points more evenly")
-    elif rmin < MIN_TURN_RADIUS:
-        warnings.append(f"tightest turn has radius {rmin:.2f} m, below the {MIN_TURN_RADIUS} m the snake can "
-                        "follow with the paper's gait (its tightest circle is about 0.4 m); expect it to cut "
-                        "wide there")
-    elif rmin < ACCURATE_TURN_RADIUS:
-        warnings.append(f"tightest turn has radius {rmin:.2f} m: with the paper's gains the snake runs about "
-                        f"{steady_offset(rmin) * 100:.0f} cm outside the path in it (more than 5 cm below "
-                        f"{ACCURATE_TURN_RADIUS} m; a larger gains.K_tran reduces it)")
+    else:
+        warnings += turn_warnings(rmin)
     return PathReport(not reasons, reasons, warnings, rmin, fit.length, P, fit)
+
+
+def turn_warnings(rmin: float) -> list[str]:
+    """Warnings for a path whose tightest turn has radius ``rmin`` [m] (none from 1 m up)."""
+    if rmin < MIN_TURN_RADIUS:
+        return [f"tightest turn has radius {rmin:.2f} m, below the {MIN_TURN_RADIUS} m the snake can "
+                "follow with the paper's gait (its tightest circle is about 0.4 m); expect it to cut "
+                "wide there"]
+    if rmin < ACCURATE_TURN_RADIUS:
+        return [f"tightest turn has radius {rmin:.2f} m: with the paper's gains the snake runs about "
+                f"{steady_offset(rmin) * 100:.0f} cm outside the path in it (more than 5 cm below "
+                f"{ACCURATE_TURN_RADIUS} m; a larger gains.K_tran reduces it)"]
+    return []
+
+
+def min_turn_radius(path, n: int = 720) -> float:
+    """Smallest radius of curvature [m] of any path kind, from h's gradient and Hessian at n samples.
+
+    kappa = |h_xx h_y^2 - 2 h_xy h_x h_y + h_yy h_x^2| / |grad h|^3 on h = 0 (the curvature of a
+    level set); a straight line gives inf.
+    """
+    kmax = 0.0
+    for p in path.sample(n):
+        _, g, H = path.eval(p)
+        gn = math.hypot(g[0], g[1])
+        if gn <= 0:
+            continue
+        k = abs(H[0, 0] * g[1] ** 2 - 2 * H[0, 1] * g[0] * g[1] + H[1, 1] * g[0] ** 2) / gn**3
+        kmax = max(kmax, k)
+    return 1.0 / kmax if kmax > 0 else math.inf
+
+
+def path_warnings(path) -> list[str]:
+    """The warnings of any path: a drawn path's own, else those of its tightest turn."""
+    own = getattr(path, "warnings", None)
+    if own is not None:
+        return list(own)
+    return turn_warnings(min_turn_radius(path))
 
 
 @njit()

@@ -1,0 +1,177 @@
+"""User errors of the command line: one exception type and the argparse ``type=`` checks.
+
+Every mistake a user can make on the command line (an option value, a scenario file or
+``--set``, a port, a robot id, a Zenoh endpoint, an output path) ends as a :class:`UserError`
+(or a ScenarioError, a WireError ...), which ``main()`` turns into exit status 2 and ONE line
+on stderr. The ``type=`` functions below raise argparse.ArgumentTypeError, which the parser
+(:class:`OneLineParser`) reports the same way, before anything is imported or compiled.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+
+EXIT_USAGE = 2
+
+
+class UserError(ValueError):
+    """Bad input from the user: the message says what and what is allowed (exit status 2)."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr (no usage block) and exit status 2."""
+
+    def error(self, message):  # noqa: D401 - argparse's hook
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def user_error_types():
+    """The exception types that mean "bad input", caught once in main()."""
+    from snakevhc.app.link.wire import WireError
+    from snakevhc.app.link.zenoh.session import SessionError
+    from snakevhc.app.scenario import ScenarioError
+    from snakevhc.control.paths import PathError
+    return (UserError, ScenarioError, WireError, SessionError, PathError)
+
+
+def report(exc: BaseException, prog: str = "snakevhc", stream=None) -> int:
+    """Print ``prog: error: message`` on one line; returns the exit status 2."""
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    print(f"{prog}: error: {msg}", file=stream or sys.stderr, flush=True)
+    return EXIT_USAGE
+
+
+# ---- argparse type= functions (ArgumentTypeError: argparse names the option) -----------------
+
+def _number(text: str, kind=float):
+    try:
+        v = kind(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") \
+            from None
+    if kind is float and not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    v = _number(text, int)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {v}")
+    return v
+
+
+def nonneg_int(text: str) -> int:
+    """An integer >= 0."""
+    v = _number(text, int)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {v}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 (durations, rates)."""
+    v = _number(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return v
+
+
+def duration(text: str) -> float:
+    """A run length in seconds: finite and > 0."""
+    v = _number(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be a duration in seconds > 0, got {text}")
+    return v
+
+
+def port(text: str) -> int:
+    """A TCP port 1-65535."""
+    v = _number(text, int)
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a TCP port in 1-65535, got {v}")
+    return v
+
+
+def robot_id(text: str) -> str:
+    """A robot id: 1-64 of [A-Za-z0-9_-] (the Zenoh keys snakevhc/<robot>/...)."""
+    from snakevhc.app.link.wire import WireError, keys
+    try:
+        keys(text)
+    except WireError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def out_file(text: str) -> str:
+    """An output file FILE.npz or FILE.csv whose folder exists and is writable (checked before a run)."""
+    if not text.endswith((".npz", ".csv")):
+        raise argparse.ArgumentTypeError(f"must end in .npz or .csv, got {text!r}")
+    check_writable(text)
+    return text
+
+
+def check_writable(path: str) -> None:
+    """ArgumentTypeError unless ``path`` can be created or overwritten."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise argparse.ArgumentTypeError(f"the folder {folder} does not exist")
+    if os.path.isdir(path):
+        raise argparse.ArgumentTypeError(f"{path} is a folder")
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise argparse.ArgumentTypeError(f"cannot write {path} (permission denied)")
+
+
+# ---- Zenoh endpoints ------------------------------------------------------------------------
+
+ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_HOST_RE = re.compile(r"^(\[[0-9A-Fa-f:.%a-zA-Z]+\]|[A-Za-z0-9_.-]+)$")
+
+
+def check_endpoint(text: str) -> str:
+    """A Zenoh endpoint ``<protocol>/<address>[?<metadata>][#<config>]``; tcp/udp/tls/quic/ws need host:port."""
+    if not isinstance(text, str) or "/" not in text:
+        raise UserError(f"endpoint must look like tcp/127.0.0.1:7447 (<protocol>/<address>), got {text!r}")
+    proto, addr = text.split("/", 1)
+    addr = re.split(r"[?#]", addr, maxsplit=1)[0]
+    if proto not in ENDPOINT_PROTOCOLS:
+        raise UserError(f"endpoint protocol must be one of {', '.join(ENDPOINT_PROTOCOLS)}, got {proto!r} in {text!r}")
+    if not addr:
+        raise UserError(f"endpoint {text!r} has no address")
+    if proto in _IP_PROTOCOLS:
+        host, sep, p = addr.rpartition(":")
+        if not sep or not host or not _HOST_RE.match(host):
+            raise UserError(f"endpoint {text!r} needs HOST:PORT after {proto}/, e.g. {proto}/127.0.0.1:7447")
+        if not p.isdigit() or not 0 <= int(p) <= 65535:
+            raise UserError(f"endpoint {text!r}: the port must be 0-65535, got {p!r}")
+    return text
+
+
+def endpoint(text: str) -> str:
+    """argparse type= form of :func:`check_endpoint`."""
+    try:
+        return check_endpoint(text)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def check_args(args) -> None:
+    """Checks of options defined outside the CLI modules (the Zenoh session options): UserError."""
+    for opt in ("listen", "connect"):
+        for ep in getattr(args, opt, None) or []:
+            try:
+                check_endpoint(ep)
+            except UserError as exc:
+                raise UserError(f"--{opt}: {exc}") from None
+    cfg = getattr(args, "zenoh_config", None)
+    if cfg and not os.path.isfile(cfg):
+        raise UserError(f"--zenoh-config: no such file {cfg!r}")
+    for opt in ("tls_root_ca", "tls_cert", "tls_key"):
+        f = getattr(args, opt, None)
+        if f and not os.path.isfile(f):
+            raise UserError(f"--{opt.replace('_', '-')}: no such file {f!r}")

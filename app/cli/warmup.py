@@ -1,0 +1,112 @@
+"""`snakevhc warmup`: compile every numba kernel now, with progress, instead of silently at first use.
+
+The kernels are cached on disk (see ``sim/jit.py``), so only the first command after an
+install or a kernel edit compiles them. ``snakevhc serve`` runs this step in a supervised
+child before it starts the simulation when the cache is cold, and says so on the terminal
+and the page; ``run`` and ``reproduce`` announce the compile on stderr.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+COLD_NOTE = "compiling kernels, first run only, ~30 s"
+
+
+def _representative():
+    """Compiled functions whose cache index tells whether the cache is warm."""
+    from snakevhc.app.runtime import engine
+    from snakevhc.control import vhc
+    from snakevhc.sim import kernels
+    return [engine.run_periods, kernels.rk4_period, vhc.vhc_step]
+
+
+def kernels_cold() -> bool:
+    """True when the on-disk kernel cache lacks an index of one of the main kernels."""
+    import os
+    try:
+        return not all(os.path.exists(f._cache._cache_file._index_path) for f in _representative())
+    except AttributeError:  # a numba without these internals: assume warm, never block
+        return False
+
+
+def cache_dir() -> str:
+    import numba
+
+    import snakevhc.sim.jit  # noqa: F401 - sets numba's cache directory
+    return str(numba.config.CACHE_DIR)
+
+
+def announce_if_cold(prog: str = "snakevhc", stream=None) -> bool:
+    """Print one line on stderr when the kernels will be compiled; returns kernels_cold()."""
+    cold = kernels_cold()
+    if cold:
+        print(f"{prog}: {COLD_NOTE} (cached in {cache_dir()})…", file=stream or sys.stderr, flush=True)
+    return cold
+
+
+def _stages():
+    import numpy as np
+
+    from snakevhc.app.scenario import load_scenario
+
+    def loop():
+        from snakevhc.app.runtime.simulation import simulate
+        for name in ("paper-circle", "paper-line-pd", "drawn-blob"):
+            simulate(load_scenario(name, ["duration=0.01", "window_start=0"]))
+
+    def plant():
+        from snakevhc.sim.plant import Plant
+        sc = load_scenario("paper-circle")
+        p = Plant(sc)
+        p.measure()
+        p.apply(np.zeros(sc.robot.N - 1))
+
+    def controller():
+        from snakevhc.control.controller import Controller
+        from snakevhc.sim.plant import Plant
+        for name in ("paper-circle", "paper-line-pd"):
+            sc = load_scenario(name)
+            Controller(sc).step(Plant(sc).measure(), 0.0)
+
+    def drawing():
+        from snakevhc.control.paths.validation import validate_points
+        validate_points([[1.5, 0.0], [0.0, 1.0], [-1.5, 0.0], [0.0, -1.0]], True)
+
+    return [("the simulation loop", loop), ("the robot node", plant), ("the controller node", controller),
+            ("drawn-path checks", drawing)]
+
+
+def warmup(stream=None, prog: str = "snakevhc warmup") -> float:
+    """Compile (or load from the cache) every kernel, one progress line per stage; returns seconds."""
+    stream = stream or sys.stderr
+    cold = kernels_cold()
+    t0 = time.perf_counter()
+    print(f"{prog}: {COLD_NOTE if cold else 'loading compiled kernels'} (cache {cache_dir()})", file=stream,
+          flush=True)
+    stages = _stages()
+    for i, (name, fn) in enumerate(stages, 1):
+        t1 = time.perf_counter()
+        fn()
+        print(f"{prog}: [{i}/{len(stages)}] {name}: {time.perf_counter() - t1:.1f} s", file=stream, flush=True)
+    dt = time.perf_counter() - t0
+    print(f"{prog}: kernels ready in {dt:.1f} s", file=stream, flush=True)
+    return dt
+
+
+def add_parser(subparsers) -> None:
+    """Add ``warmup`` to the snakevhc command line."""
+    p = subparsers.add_parser("warmup", help="compile the numba kernels now (the first command does it otherwise)",
+                              description="Compile every kernel into the on-disk cache, with progress "
+                                          "(~30 s once after an install or an edit of a kernel).")
+    p.set_defaults(func=lambda args: (warmup(), 0)[1])
+
+
+def main() -> int:
+    """``python -m snakevhc.app.cli.warmup``: the child that ``serve`` supervises."""
+    warmup(prog="snakevhc")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
