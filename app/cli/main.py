@@ -94,7 +94,6 @@ def main(argv=None) -> int:
         argv = ["serve", *argv] if _has_command(ap, "serve") else ["--help"]  # bare `snakevhc [serve options]`
     args = ap.parse_args(argv)
     prog = f"snakevhc {args.command}" if args.command else "snakevhc"
-    errors = v.user_error_types()
     try:
         v.check_args(args)
         if args.command == "run":
@@ -126,10 +125,12 @@ def main(argv=None) -> int:
             return int(args.func(args) or 0)
         ap.print_help()
         return 2
-    except errors as exc:
-        return v.report(exc, prog)
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:
+        if isinstance(exc, v.UserError) or isinstance(exc, v.user_error_types()):  # imported only if needed
+            return v.report(exc, prog)
+        raise
 
 
 def _has_command(ap, name):

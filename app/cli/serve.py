@@ -130,14 +130,17 @@ def serve(args) -> int:
         session = open_session(**conf)
         obs = Observer(session, args.robot)
         server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
-        dash = Dashboard(server, obs, sc, defaults=load_scenario("paper-circle"),
-                         can_scale=args.sim_mode == "local" and not observe_only)
-        dash.waiting = WAIT_COMPILE if cold else WAIT_START
-        dash.scale.value = next((k for k, val in SCALES.items() if val == args.scale), "1×")
         url = f"http://{args.host if args.host not in ('0.0.0.0', '::') else '127.0.0.1'}:{server.get_port()}"
         print(f"snakevhc dashboard: {url}  (robot '{args.robot}', "
               f"{'observing' if observe_only else args.sim_mode + ' simulation on ' + endpoint}; Ctrl-C to stop)",
               flush=True)
+        # the page says what it waits for while the dashboard builds (its gain analysis compiles on a cold cache)
+        note = server.gui.add_markdown(f"**snakevhc** — {WAIT_COMPILE if cold else 'starting…'}")
+        dash = Dashboard(server, obs, sc, defaults=load_scenario("paper-circle"),
+                         can_scale=args.sim_mode == "local" and not observe_only)
+        note.remove()
+        dash.waiting = WAIT_COMPILE if cold else WAIT_START
+        dash.scale.value = next((k for k, val in SCALES.items() if val == args.scale), "1×")
         dash.start()
         threading.Thread(target=_first_sync, args=(dash, stop), daemon=True).start()
         if not args.no_browser:

@@ -90,15 +90,17 @@ def duration(text: str) -> float:
 
 
 def port(text: str) -> int:
-    """A TCP port 1-65535."""
+    """A TCP port 0-65535 (0: any free port)."""
     v = _number(text, int)
-    if not 1 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a TCP port in 1-65535, got {v}")
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a TCP port in 0-65535 (0: any free one), got {v}")
     return v
 
 
 def robot_id(text: str) -> str:
     """A robot id: 1-64 of [A-Za-z0-9_-] (the Zenoh keys snakevhc/<robot>/...)."""
+    if text == "sim":  # the default: argparse converts it too, and the wire module is slow to import
+        return text
     from snakevhc.app.link.wire import WireError, keys
     try:
         keys(text)

@@ -73,8 +73,12 @@ def _stages():
         from snakevhc.control.paths.validation import validate_points
         validate_points([[1.5, 0.0], [0.0, 1.0], [-1.5, 0.0], [0.0, -1.0]], True)
 
+    def analysis():
+        from snakevhc.control.analysis import analyse
+        analyse(load_scenario("paper-circle"))
+
     return [("the simulation loop", loop), ("the robot node", plant), ("the controller node", controller),
-            ("drawn-path checks", drawing)]
+            ("drawn-path checks", drawing), ("the dashboard's gain analysis", analysis)]
 
 
 def warmup(stream=None, prog: str = "snakevhc warmup") -> float:

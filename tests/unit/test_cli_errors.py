@@ -1,0 +1,119 @@
+"""Every command of the README's command table, given bad input of each kind, exits 2 with one line.
+
+The commands are read from the README's "Command line" table, so a command added there
+without bad-input cases here fails ``test_every_readme_command_has_cases``. Every case is a
+real ``python -m snakevhc.app.cli`` process; all of them fail while parsing or validating,
+before any kernel compiles, so the whole file takes seconds.
+"""
+import re
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+# kinds of bad input: option syntax, numbers and ranges, scenario (name, --set, TOML),
+# ports, robot ids, Zenoh endpoints, files and folders
+SERVE = [
+    ["--port", "99999"], ["--port", "http"], ["--robot", "x/y"], ["--scenario", "nosuch"],
+    ["--set", "gains.K_P=-1"], ["--set", "gains"], ["--scale", "7000"], ["--publish-hz", "0"],
+    ["--loop-listen", "garbage"], ["--connect", "garbage"], ["--connect", "tcp/127.0.0.1:70000"],
+    ["--host", "no-such-host.invalid"], ["--sim-mode", "fast"], ["--zenoh-config", "/nonexistent/z.json5"],
+    ["--bogus"], ["--scenario", "{bad_toml}"],
+]
+BAD_INPUT = {
+    "run": [
+        [], ["nosuch"], ["paper-circle", "--set", "gains.K_P=-1"], ["paper-circle", "--set", "gainz.K_P=1"],
+        ["paper-circle", "--set", "K_P"], ["paper-circle", "--set", "duration=0.0001"],
+        ["paper-circle", "--set", "path.radius=0"], ["{bad_toml}"], ["{bad_value_toml}"], ["/nonexistent/x.toml"],
+        ["paper-circle", "--out", "/nonexistent/dir/x.csv"], ["paper-circle", "--out", "x.txt"],
+        ["paper-circle", "--out", "{tmp}"], ["paper-circle", "--every", "x"], ["paper-circle", "--bogus"],
+    ],
+    "reproduce": [
+        [], ["table5"], ["table3", "--seeds", "0"], ["table3", "--seeds", "x"], ["table3", "--jobs", "-1"],
+        ["table4", "--duration", "-5"], ["table4", "--duration", "nan"], ["table3", "--bogus"],
+    ],
+    "bench": [["warp"], ["core", "--bogus"]],
+    "scenarios": [["extra"], ["--bogus"]],
+    "warmup": [["extra"]],
+    "serve": SERVE,
+    "": [["--port", "99999"], ["--robot", "x/y"], ["--connect", "garbage"], ["--bogus"]],  # bare `snakevhc [opts]`
+    "plant": [
+        [], ["nosuch"], ["paper-circle", "--robot", "x/y"], ["paper-circle", "--robot", ""],
+        ["paper-circle", "--duration", "-5"], ["paper-circle", "--duration", "inf"],
+        ["paper-circle", "--listen", "garbage"], ["paper-circle", "--listen", "tcp/127.0.0.1:99999"],
+        ["paper-circle", "--connect", "tcp/127.0.0.1"], ["paper-circle", "--set", "robot.N=1"],
+        ["paper-circle", "--watchdog", "0"], ["paper-circle", "--drop-state", "2"],
+        ["paper-circle", "--tls-root-ca", "/nonexistent/ca.pem"],
+    ],
+    "controller": [
+        [], ["nosuch"], ["paper-circle", "--robot", "x/y"], ["paper-circle", "--connect", "garbage"],
+        ["paper-circle", "--connect", "foo/bar"], ["paper-circle", "--set", "controller='lqr'"],
+        ["paper-circle", "--zenoh-config", "/nonexistent/z.json5"],
+    ],
+    "router": [["--listen", "garbage"], ["--listen", "tcp/:7447"], ["--connect", "udp/host:port"], ["--bogus"]],
+}
+
+
+def readme_commands() -> set[str]:
+    """The subcommands named in the README's command table ("" for bare `snakevhc`)."""
+    text = README.read_text()
+    sec = text.split("## Command line", 1)[1].split("\n## ", 1)[0]
+    found = set()
+    for line in sec.splitlines():
+        if not line.startswith("| `snakevhc"):
+            continue
+        cell = line.split("|")[1]
+        for m in re.finditer(r"`snakevhc(?: ([a-z][a-z-]*))?[^`]*`", cell):
+            found.add(m.group(1) or "")
+    return found
+
+
+def test_every_readme_command_has_cases():
+    cmds = readme_commands()
+    assert {"run", "serve", ""} <= cmds
+    assert cmds == set(BAD_INPUT), "add bad-input cases here for every command of the README's table"
+
+
+def _cases():
+    for cmd, bad in BAD_INPUT.items():
+        for args in bad:
+            yield pytest.param(cmd, args, id=f"{cmd or 'bare'}:{' '.join(args) or '(nothing)'}")
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    (d / "bad.toml").write_text("duration = [\n")
+    (d / "bad_value.toml").write_text("[gains]\nK_P = -1.0\n")
+    return {"bad_toml": str(d / "bad.toml"), "bad_value_toml": str(d / "bad_value.toml"), "tmp": str(d)}
+
+
+def _run(argv, cwd):
+    return subprocess.run([sys.executable, "-m", "snakevhc.app.cli", *argv], capture_output=True, text=True,
+                          timeout=120, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def results(files):
+    """Every case's CompletedProcess, run a few at a time (each is a short-lived process)."""
+    jobs = {}
+    with ThreadPoolExecutor(max_workers=4) as ex:
+        for cmd, bad in BAD_INPUT.items():
+            for args in bad:
+                argv = ([cmd] if cmd else []) + [a.format(**files) for a in args]
+                jobs[(cmd, tuple(args))] = ex.submit(_run, argv, files["tmp"])
+        return {k: f.result() for k, f in jobs.items()}
+
+
+@pytest.mark.parametrize("cmd, args", list(_cases()))
+def test_bad_input_exits_2_with_one_line(cmd, args, results):
+    r = results[(cmd, tuple(args))]
+    lines = r.stderr.strip().splitlines()
+    assert "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert len(lines) == 1, r.stderr
+    assert "error" in lines[0]
