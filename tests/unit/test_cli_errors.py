@@ -5,15 +5,12 @@ without bad-input cases here fails ``test_every_readme_command_has_cases``. Ever
 real ``python -m snakevhc.app.cli`` process; all of them fail while parsing or validating,
 before any kernel compiles, so the whole file takes seconds.
 """
-import re
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
-
-README = Path(__file__).resolve().parents[2] / "README.md"
+from support.readme import readme_commands
 
 # kinds of bad input: option syntax, numbers and ranges, scenario (name, --set, TOML),
 # ports, robot ids, Zenoh endpoints, files and folders
@@ -56,20 +53,6 @@ BAD_INPUT = {
     ],
     "router": [["--listen", "garbage"], ["--listen", "tcp/:7447"], ["--connect", "udp/host:port"], ["--bogus"]],
 }
-
-
-def readme_commands() -> set[str]:
-    """The subcommands named in the README's command table ("" for bare `snakevhc`)."""
-    text = README.read_text()
-    sec = text.split("## Command line", 1)[1].split("\n## ", 1)[0]
-    found = set()
-    for line in sec.splitlines():
-        if not line.startswith("| `snakevhc"):
-            continue
-        cell = line.split("|")[1]
-        for m in re.finditer(r"`snakevhc(?: ([a-z][a-z-]*))?[^`]*`", cell):
-            found.add(m.group(1) or "")
-    return found
 
 
 def test_every_readme_command_has_cases():
