@@ -9,7 +9,6 @@ import time
 
 import psutil
 import pytest
-
 from support.procs import free_port
 
 WITHIN_S = 5.0  # the contract: no child survives its parent by more than this
@@ -98,3 +97,32 @@ def test_bad_port_exits_2_with_one_line():
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--port" in lines[0] and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_cold_start_says_it_compiles_then_the_simulation_runs(tmp_path):
+    """An empty kernel cache: serve says so before its URL, compiles in a child, then starts the loop."""
+    from snakevhc.app.link.zenoh.session import open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    p = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", "--no-browser", "--port", str(free_port()),
+                          "--loop-listen", endpoint], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         env=env, start_new_session=True)
+    lines = []
+    threading.Thread(target=lambda: [lines.append(ln) for ln in p.stdout], daemon=True).start()
+    got = threading.Event()
+    s = open_session(mode="peer", listen=[], connect=[endpoint])
+    sub = s.declare_subscriber("snakevhc/sim/state", lambda _: got.set())
+    try:
+        assert got.wait(600), "no state from the loop after the compile:\n" + "".join(lines)
+        text = "".join(lines)
+        i_compile = text.find("compiling kernels, first run only")
+        i_url = text.find("snakevhc dashboard: http://")
+        assert 0 <= i_compile < i_url, text  # said before anything else happened
+        assert "kernels ready" in text  # the warm-up child reported its progress
+    finally:
+        sub.undeclare()
+        s.close()
+        os.kill(p.pid, signal.SIGTERM)
+        p.wait(20)

@@ -100,3 +100,13 @@ def test_bad_input_exits_2_with_one_line(cmd, args, results):
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert len(lines) == 1, r.stderr
     assert "error" in lines[0]
+
+
+@pytest.mark.parametrize("path", ["path.radius=0.3", 'path={kind="rounded_rectangle",width=0.3,height=0.3,radius=0.1}'])
+def test_path_warnings_reach_stderr(path, tmp_path):
+    """A path tighter than the snake can follow runs, but says so on stderr (any path kind)."""
+    r = subprocess.run([sys.executable, "-m", "snakevhc.app.cli", "run", "paper-circle", "--set", path,
+                        "--set", "duration=0.2", "--set", "window_start=0", "--json"],
+                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "warning: path: tightest turn has radius" in r.stderr and "below the 0.5 m" in r.stderr
