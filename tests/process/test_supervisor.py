@@ -126,3 +126,20 @@ def test_cold_start_says_it_compiles_then_the_simulation_runs(tmp_path):
         s.close()
         os.kill(p.pid, signal.SIGTERM)
         p.wait(20)
+
+
+def test_a_failed_start_is_reported_and_the_children_already_started_are_stopped(tmp_path):
+    from snakevhc.app.cli.supervisor import Supervisor, SupervisorError
+
+    (tmp_path / "sleeper.py").write_text("import time\ntime.sleep(120)\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    sup = Supervisor(grace_s=2.0)
+    first = sup.start("sleeper", "sleeper", env=env)
+    assert first.poll() is None and os.getpgid(first.pid) == os.getpgid(0)  # in our process group
+    with pytest.raises(SupervisorError, match="cannot start the second process"):
+        sup.start("second", "sleeper", env=env, cwd=str(tmp_path / "no-such-folder"))
+    assert first.wait(5) is not None and not sup.children
+    crashed = sup.start("crashed", "no_such_module_here", env=env, stderr=subprocess.DEVNULL)
+    crashed.wait(30)
+    assert sup.exited() == [("crashed", 1)]  # an early exit is reported with its status
+    sup.stop()
