@@ -33,7 +33,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--sim-mode", dest="sim_mode", choices=MODES, default="local",
                    help="local: plant and controller in one loop process (any time scale); nodes-lockstep / "
                         "nodes-realtime: separate Zenoh plant and controller nodes")
-    p.add_argument("--scale", type=float, default=1.0, help="initial time scale (0: as fast as possible)")
+    p.add_argument("--scale", type=v.time_scale, default=1.0, help="initial time scale (0: as fast as possible)")
     p.add_argument("--publish-hz", type=v.positive_float, default=60.0,
                    help="state/telemetry rate of the local loop (default 60)")
     p.add_argument("--no-sim", action="store_true",
@@ -88,12 +88,7 @@ WAIT_START = "waiting for the simulation to start…"
 def serve(args) -> int:
     """Run until Ctrl-C, SIGTERM or SIGHUP; returns an exit code. Bad input raises UserError (exit 2)."""
     from snakevhc.app.cli.main import load_checked
-    from snakevhc.app.link.zenoh.local import scale_value
 
-    try:
-        scale_value(args.scale)
-    except ValueError as exc:
-        raise UserError(f"--scale: {exc}") from None
     sc = load_checked(args, "snakevhc serve")
     check_listen(args.host, args.port)
     observe_only = args.no_sim or bool(args.connect) or bool(args.zenoh_config)

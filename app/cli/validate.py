@@ -89,6 +89,17 @@ def duration(text: str) -> float:
     return v
 
 
+MAX_SCALE = 1000.0  # the local loop's limit (app/link/zenoh/local.py, scale_value); a test keeps them equal
+
+
+def time_scale(text: str) -> float:
+    """A time scale: 0 (as fast as possible) or in [0.01, MAX_SCALE]."""
+    v = _number(text)
+    if v != 0.0 and not 0.01 <= v <= MAX_SCALE:
+        raise argparse.ArgumentTypeError(f"must be 0 (as fast as possible) or in [0.01, {MAX_SCALE:g}], got {text}")
+    return v
+
+
 def port(text: str) -> int:
     """A TCP port 0-65535 (0: any free port)."""
     v = _number(text, int)

@@ -13,21 +13,18 @@ import time
 COLD_NOTE = "compiling kernels, first run only, ~30 s"
 
 
-def _representative():
-    """Compiled functions whose cache index tells whether the cache is warm."""
-    from snakevhc.app.runtime import engine
-    from snakevhc.control import vhc
-    from snakevhc.sim import kernels
-    return [engine.run_periods, kernels.rk4_period, vhc.vhc_step]
+# the index files numba writes for the main kernels: <module>.<function>-<line>.py<ver>.nbi
+REPRESENTATIVE = ("engine.run_periods-*.nbi", "kernels.rk4_period-*.nbi", "vhc.vhc_step-*.nbi")
 
 
 def kernels_cold() -> bool:
-    """True when the on-disk kernel cache lacks an index of one of the main kernels."""
-    import os
-    try:
-        return not all(os.path.exists(f._cache._cache_file._index_path) for f in _representative())
-    except AttributeError:  # a numba without these internals: assume warm, never block
-        return False
+    """True when the on-disk kernel cache lacks the index of one of the main kernels.
+
+    Looks at the files only (no kernel module is imported), so the answer comes at once.
+    """
+    from pathlib import Path
+    root = Path(cache_dir())
+    return not all(any(root.rglob(pattern)) for pattern in REPRESENTATIVE)
 
 
 def cache_dir() -> str:

@@ -110,3 +110,21 @@ def test_path_warnings_reach_stderr(path, tmp_path):
                        capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "warning: path: tightest turn has radius" in r.stderr and "below the 0.5 m" in r.stderr
+
+
+@pytest.mark.parametrize("scale", ["0", "0.01", "0.005", "1", "1000", "1000.5", "-1"])
+def test_serve_scale_check_is_the_local_loops(scale):
+    """`serve --scale` is checked at parse time by the same rule the local loop applies."""
+    import argparse
+
+    from snakevhc.app.cli.validate import time_scale
+    from snakevhc.app.link.zenoh.local import scale_value
+    try:
+        ok_loop = scale_value(float(scale)) is not None
+    except ValueError:
+        ok_loop = False
+    try:
+        ok_cli = time_scale(scale) is not None
+    except argparse.ArgumentTypeError:
+        ok_cli = False
+    assert ok_cli == ok_loop
