@@ -10,7 +10,7 @@ import time
 import webbrowser
 
 from snakevhc.app.cli import validate as v
-from snakevhc.app.cli.supervisor import Supervisor, SupervisorError, free_port, stop_on_signals
+from snakevhc.app.cli.supervisor import Stopped, Supervisor, SupervisorError, free_port, stop_on_signals
 from snakevhc.app.cli.validate import UserError
 
 MODES = ("local", "nodes-lockstep", "nodes-realtime")
@@ -108,11 +108,11 @@ def serve(args) -> int:
     from snakevhc.app.scenario import load_scenario
 
     stop = threading.Event()
-    stop_on_signals(stop)
     sup = Supervisor("snakevhc serve")
     session = obs = server = dash = None
     endpoint = None
     try:
+        stop_on_signals(stop)
         if observe_only:
             conf = session_config_from_args(args)
         else:
@@ -150,12 +150,13 @@ def serve(args) -> int:
                     print(f"snakevhc serve: {msg}", file=sys.stderr, flush=True)
                     dash.waiting = msg
             stop.wait(0.25)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Stopped):
         pass
     except SupervisorError as exc:
         print(f"snakevhc serve: error: {exc}", file=sys.stderr, flush=True)
         return 1
     finally:
+        stop.set()  # a signal from now on only sets it again
         sup.stop()
         if dash is not None:
             dash.stop()

@@ -4,10 +4,11 @@ Every child is a ``python -m ...`` process that
 
 - stays in the parent's process group, so a signal to the group (a terminal's SIGHUP when it
   closes, Ctrl-C's SIGINT, ``kill -- -PGID``) reaches it too;
-- gets a Linux parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGTERM)``, set in the child
-  before it runs anything), so it is terminated when its parent dies by any means, even
-  SIGKILL. The signal fires when the *thread* that started the child ends: start children
-  from the main thread (or one that lives as long as the process);
+- gets a Linux parent-death signal (``prctl(PR_SET_PDEATHSIG, SIGKILL)`` by default, set in
+  the child before it runs anything), so it ends when its parent dies by any means, even
+  SIGKILL; nobody is left to wait for a graceful exit then. The signal fires when the
+  *thread* that started the child ends: start children from the main thread (or one that
+  lives as long as the process);
 - is stopped by :meth:`Supervisor.stop` (SIGTERM, then SIGKILL after a grace period), which
   the parent runs on SIGTERM, SIGHUP, Ctrl-C and normal exit.
 """
@@ -50,7 +51,7 @@ def _load_prctl():
 _PRCTL = _load_prctl()
 
 
-def die_with_parent(sig: int = signal.SIGTERM):
+def die_with_parent(sig: int = signal.SIGKILL):
     """A preexec_fn: the child gets ``sig`` when its parent dies (Linux); exits if it already has."""
     parent = os.getpid()
 
@@ -73,7 +74,7 @@ class Supervisor:
     children that ended since the last call as (name, returncode); ``stop()`` ends the rest.
     """
 
-    def __init__(self, prog: str = "snakevhc", death_signal: int = signal.SIGTERM, grace_s: float = 5.0):
+    def __init__(self, prog: str = "snakevhc", death_signal: int = signal.SIGKILL, grace_s: float = 3.0):
         self.prog = prog
         self.death_signal = death_signal
         self.grace_s = grace_s
@@ -132,7 +133,18 @@ class Supervisor:
         return False
 
 
+class Stopped(BaseException):
+    """Raised in the main thread by :func:`stop_on_signals`: unwind now, run the finally blocks."""
+
+
 def stop_on_signals(stop: threading.Event, signals=(signal.SIGTERM, signal.SIGHUP)) -> None:
-    """Make SIGTERM and SIGHUP (a closed terminal) set ``stop``, so the command cleans up and exits."""
+    """SIGTERM and SIGHUP (a closed terminal) set ``stop`` and raise :class:`Stopped` in the main
+    thread, so the command stops its children and exits even while it is busy starting up;
+    a second signal during the cleanup only sets ``stop``."""
+    def handler(*_):
+        already = stop.is_set()
+        stop.set()
+        if not already:
+            raise Stopped
     for sig in signals:
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, handler)

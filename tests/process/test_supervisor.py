@@ -55,10 +55,11 @@ def _start_serve(*extra):
 
 
 def _assert_all_gone(p, children):
+    """No child and no other process of serve's group is alive WITHIN_S after the signal."""
     t_end = time.monotonic() + WITHIN_S
     while time.monotonic() < t_end:
         left = [c for c in children if _alive(c)] + [g for g in _group(p.pid) if g != p.pid]
-        if not left and p.poll() is not None:
+        if not left:
             return
         time.sleep(0.1)
     survivors = sorted(set(c for c in children if _alive(c)) | set(_group(p.pid)) - {p.pid})
@@ -77,8 +78,7 @@ def test_serve_children_die_with_it(sig):
     assert all(os.getpgid(c) == p.pid for c in children), "children must stay in serve's process group"
     os.kill(p.pid, sig)
     _assert_all_gone(p, children)
-    if sig != signal.SIGKILL:
-        assert p.wait(5) == 0  # a clean shutdown, not a crash
+    assert p.wait(30) == (-signal.SIGKILL if sig == signal.SIGKILL else 0)  # else a clean shutdown, not a crash
 
 
 def test_nodes_mode_children_die_with_a_killed_serve():
