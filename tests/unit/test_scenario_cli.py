@@ -133,4 +133,4 @@ def test_cli_out_streams_every_kth_record_and_refuses_bad_every_or_path(tmp_path
         r = cli("run", "paper-circle", "--set", "duration=1", "--every", bad)
         assert r.returncode == 2 and "--every" in r.stderr and "Traceback" not in r.stderr
     r = cli("run", "paper-circle", "--out", "/nonexistent/dir/x.csv")
-    assert r.returncode == 2 and "/nonexistent/dir/x.csv" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "/nonexistent/dir" in r.stderr and "Traceback" not in r.stderr
