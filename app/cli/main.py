@@ -12,6 +12,7 @@ PLUGIN_COMMANDS = {
     "controller": "snakevhc.app.cli.nodes",
     "router": "snakevhc.app.cli.nodes",
     "serve": "snakevhc.app.cli.serve",
+    "sweep": "snakevhc.app.cli.sweep",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {
