@@ -77,7 +77,7 @@ def _check_tasks(tasks, flags) -> None:
         seen.add(t.overrides)
         try:
             t.scenario()
-        except ScenarioError as exc:
+        except (ScenarioError, ValueError) as exc:  # from_dict lets some range checks out as ValueError
             where = next((f for key, f in flags if any(o.startswith(key + "=") for o in t.overrides)
                           and key in str(exc)), None)
             raise SweepError(f"{where}: {exc}" if where else str(exc)) from None
