@@ -20,6 +20,7 @@ BENCH_TARGETS = {
     "zenoh": "snakevhc.app.bench.zenoh_link",
     "dashboard": "snakevhc.app.bench.dashboard",
     "paths": "snakevhc.app.bench.paths",
+    "sweep": "snakevhc.app.bench.sweep",
 }
 
 

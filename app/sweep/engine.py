@@ -19,9 +19,10 @@ def _cores() -> int:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None, quiet: bool = True):
+def dask_client(scheduler: str | None = None, workers: int | None = None, quiet: bool = True, env=None):
     """A ``distributed.Client``: attached to ``scheduler`` if given, else to a new LocalCluster on
-    127.0.0.1 with ``workers`` (default: one per core) worker processes of one thread each."""
+    127.0.0.1 with ``workers`` (default: one per core) worker processes of one thread each
+    (``env``: extra environment variables of the worker processes)."""
     from distributed import Client, LocalCluster
     level = logging.ERROR if quiet else logging.WARNING
     if scheduler:
@@ -32,7 +33,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, quiet:
             client.close()
         return
     cluster = LocalCluster(n_workers=workers or _cores(), processes=True, threads_per_worker=1,
-                           host="127.0.0.1", dashboard_address=None, silence_logs=level)
+                           host="127.0.0.1", dashboard_address=None, silence_logs=level,
+                           **({"env": dict(env)} if env else {}))
     client = Client(cluster)
     try:
         yield client
