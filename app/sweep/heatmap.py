@@ -1,4 +1,7 @@
-"""Heat maps of one metric over two swept axes, and the tuner's Pareto plot (matplotlib, Agg)."""
+"""Heat maps of one metric over two swept axes, and the tuner's Pareto plot.
+
+matplotlib's object API with the Agg canvas (no pyplot, no GUI backend, no global state), so
+the dashboard can render from a background thread."""
 from __future__ import annotations
 
 import math
@@ -6,11 +9,12 @@ import math
 import numpy as np
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-    return plt
+def _figure(size, dpi=100):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=size, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def grid_array(points: list[dict], xkey: str, ykey: str, column: str):
@@ -26,8 +30,8 @@ def grid_array(points: list[dict], xkey: str, ykey: str, column: str):
 
 def draw_heatmap(ax, xs, ys, Z, xkey, ykey, label):
     """One annotated heat map on ``ax`` (diverged / missing cells grey, marked x)."""
-    plt = _plt()
-    cmap = plt.get_cmap("viridis").copy()
+    import matplotlib
+    cmap = matplotlib.colormaps["viridis"].copy()
     cmap.set_bad("#bbbbbb")
     im = ax.imshow(np.ma.masked_invalid(Z), origin="lower", aspect="auto", cmap=cmap)
     ax.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], rotation=45)
@@ -46,33 +50,30 @@ def draw_heatmap(ax, xs, ys, Z, xkey, ykey, label):
 
 def save_heatmap(path: str, points, xkey, ykey, column) -> None:
     """Write a PNG heat map of ``column`` (e.g. ``P1_mean``) over (xkey, ykey)."""
-    plt = _plt()
     xs, ys, Z = grid_array(points, xkey, ykey, column)
-    fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(xs), 1.2 + 0.6 * len(ys)), dpi=100)
+    fig = _figure((2.0 + 0.8 * len(xs), 1.6 + 0.5 * len(ys)))
+    ax = fig.subplots()
     im = draw_heatmap(ax, xs, ys, Z, xkey, ykey, column)
     fig.colorbar(im, ax=ax)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def heatmap_rgb(xs, ys, Z, xkey, ykey, label, size=(4.8, 3.6)) -> np.ndarray:
     """The heat map as an (H, W, 3) uint8 image (for the dashboard)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=size, dpi=100)
+    fig = _figure(size)
+    ax = fig.subplots()
     im = draw_heatmap(ax, xs, ys, Z, xkey, ykey, label)
     fig.colorbar(im, ax=ax)
     fig.tight_layout()
     fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return img
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
 
 def save_pareto(path: str, trials: list[dict], front: list[dict], objectives) -> None:
     """Scatter of every finished trial over the first two objectives, the Pareto front joined."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=100)
+    fig = _figure((5.5, 4.2))
+    ax = fig.subplots()
     a, b = objectives[0], objectives[1] if len(objectives) > 1 else objectives[0]
     ok = [t for t in trials if t.get(a) is not None and t.get(b) is not None]
     ax.scatter([t[a] for t in ok], [t[b] for t in ok], s=12, c="#999999", label="trials")
@@ -85,7 +86,6 @@ def save_pareto(path: str, trials: list[dict], front: list[dict], objectives) ->
     ax.legend()
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 __all__ = ["draw_heatmap", "grid_array", "heatmap_rgb", "save_heatmap", "save_pareto"]
