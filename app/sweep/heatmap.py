@@ -29,11 +29,14 @@ def grid_array(points: list[dict], xkey: str, ykey: str, column: str):
 
 
 def draw_heatmap(ax, xs, ys, Z, xkey, ykey, label):
-    """One annotated heat map on ``ax`` (diverged / missing cells grey, marked x)."""
+    """One annotated heat map with its colour bar on ``ax`` (diverged / missing cells grey, marked x)."""
     import matplotlib
     cmap = matplotlib.colormaps["viridis"].copy()
     cmap.set_bad("#bbbbbb")
     im = ax.imshow(np.ma.masked_invalid(Z), origin="lower", aspect="auto", cmap=cmap)
+    cb = ax.figure.colorbar(im, ax=ax)
+    cb.formatter.set_useOffset(False)
+    cb.update_ticks()
     ax.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], rotation=45)
     ax.set_yticks(range(len(ys)), [f"{y:.4g}" for y in ys])
     ax.set_xlabel(xkey)
@@ -53,8 +56,7 @@ def save_heatmap(path: str, points, xkey, ykey, column) -> None:
     xs, ys, Z = grid_array(points, xkey, ykey, column)
     fig = _figure((2.0 + 0.8 * len(xs), 1.6 + 0.5 * len(ys)))
     ax = fig.subplots()
-    im = draw_heatmap(ax, xs, ys, Z, xkey, ykey, column)
-    fig.colorbar(im, ax=ax)
+    draw_heatmap(ax, xs, ys, Z, xkey, ykey, column)
     fig.tight_layout()
     fig.savefig(path)
 
@@ -63,8 +65,7 @@ def heatmap_rgb(xs, ys, Z, xkey, ykey, label, size=(4.8, 3.6)) -> np.ndarray:
     """The heat map as an (H, W, 3) uint8 image (for the dashboard)."""
     fig = _figure(size)
     ax = fig.subplots()
-    im = draw_heatmap(ax, xs, ys, Z, xkey, ykey, label)
-    fig.colorbar(im, ax=ax)
+    draw_heatmap(ax, xs, ys, Z, xkey, ykey, label)
     fig.tight_layout()
     fig.canvas.draw()
     return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

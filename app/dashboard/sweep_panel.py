@@ -1,0 +1,169 @@
+"""The dashboard's Sweep tab: sweep two gains around the live values on a Dask LocalCluster,
+watch the heat map fill in as results stream back, click a cell to load its gains.
+
+The sweep runs in a background thread with its own cluster (viser's event loop is never
+blocked); a cell's gains go to the loop through the dashboard's ``propose`` like any edit
+(validate, analyse, confirm if predicted unstable, then ``params``)."""
+from __future__ import annotations
+
+import math
+import threading
+import time
+import traceback
+
+import numpy as np
+
+from snakevhc.app.sweep.tasks import METRICS, make_tasks, run_task
+
+GAINS = ("K_P", "K_D", "eps", "k_N", "k1", "k2", "K_z", "K_lam", "K_tran", "v")
+REDRAW_S = 0.3
+
+
+def axis_values(centre: float, span: float, n: int) -> list[float]:
+    """n values from centre x (1 - span) to centre x (1 + span) (all > 0)."""
+    lo, hi = centre * (1.0 - span), centre * (1.0 + span)
+    return [float(v) for v in np.linspace(lo, hi, n)]
+
+
+def cell_label(x: float, y: float) -> str:
+    """The text of a cell's button (unique over the grid)."""
+    return f"{x:.4g}, {y:.4g}"
+
+
+class SweepPanel:
+    """The Sweep tab of one :class:`Dashboard` (``dash``): ``.sc``, ``.propose``, ``.say``."""
+
+    def __init__(self, dash, tabs):
+        self.dash = dash
+        self.gui = dash.server.gui
+        self.lock = threading.Lock()
+        self.thread = None
+        self.cancel = threading.Event()
+        self.cells = []          # button groups, top row first
+        self.axes = None         # (xkey, xs, ykey, ys) of the last sweep
+        self.done = 0
+        with tabs.add_tab("Sweep"):
+            self._build()
+
+    def _build(self):
+        g = self.gui
+        g.add_markdown("Sweep two gains around the live values (a local Dask cluster, one run per cell and "
+                       "seed of the live scenario); click a cell below the map to load its gains.")
+        self.x_key = g.add_dropdown("x gain", GAINS, initial_value="K_tran")
+        self.y_key = g.add_dropdown("y gain", GAINS, initial_value="v")
+        self.span = g.add_number("span ±", 0.5, min=0.05, max=0.95, step=0.05,
+                                 hint="each axis runs from value x (1 - span) to value x (1 + span)")
+        self.n = g.add_number("points per axis", 3, min=2, max=9, step=1)
+        self.duration = g.add_number("duration [s]", 30.0, min=0.5, max=3600.0, step=0.5,
+                                     hint="robot seconds per run; the metrics' window is its second half")
+        self.metric = g.add_dropdown("metric", METRICS, initial_value="rms_dist")
+        self.start_b = g.add_button("Start sweep")
+        self.start_b.on_click(self._on_start)
+        self.cancel_b = g.add_button("Cancel sweep", disabled=True)
+        self.cancel_b.on_click(lambda ev: self.cancel.set())
+        self.progress = g.add_progress_bar(0.0)
+        self.status = g.add_markdown("No sweep yet.")
+        self.image = g.add_image(np.full((60, 80, 3), 255, np.uint8), label="heat map")
+        self.cell_folder = g.add_folder("Load a cell (x, y)")
+
+    # ------------------------------------------------------------------ start / run
+    def _on_start(self, ev):
+        with self.lock:
+            if self.thread is not None and self.thread.is_alive():
+                self.dash.say("a sweep is already running", bad=True, client=ev.client)
+                return
+            xk, yk = self.x_key.value, self.y_key.value
+            if xk == yk:
+                self.dash.say("choose two different gains", bad=True, client=ev.client)
+                return
+            sc = self.dash.sc
+            n, span, dur = int(self.n.value), float(self.span.value), float(self.duration.value)
+            xs = axis_values(getattr(sc.vhc.gains, xk), span, n)
+            ys = axis_values(getattr(sc.vhc.gains, yk), span, n)
+            pts = [(f"gains.{xk}={x!r}", f"gains.{yk}={y!r}") for y in ys for x in xs]
+            tasks = make_tasks(sc.raw, pts, seeds=(sc.seed,), duration=dur)
+            try:
+                tasks[0].scenario()
+                tasks[-1].scenario()
+            except Exception as exc:  # noqa: BLE001
+                self.dash.say(f"sweep not started: {exc}", bad=True, client=ev.client)
+                return
+            self.axes = (xk, xs, yk, ys)
+            self.Z = np.full((n, n), math.nan)
+            self.diverged = np.zeros((n, n), bool)
+            self.done = 0
+            self.cancel.clear()
+            self._make_cells(xk, xs, yk, ys)
+            self.thread = threading.Thread(target=self._run, args=(tasks, n, self.metric.value, ev.client),
+                                           name="sweep-panel", daemon=True)
+            self.start_b.disabled = True
+            self.cancel_b.disabled = False
+            self.progress.value = 0.0
+            self.status.content = f"starting a cluster for {len(tasks)} runs of {dur:g} s…"
+            self.thread.start()
+
+    def _make_cells(self, xk, xs, yk, ys):
+        for h in self.cells:
+            h.remove()
+        self.cells = []
+        with self.cell_folder:
+            for j in reversed(range(len(ys))):  # top row = largest y, as in the map
+                bg = self.gui.add_button_group(f"{yk} = {ys[j]:.4g}", [cell_label(x, ys[j]) for x in xs])
+                bg.on_click(self._on_cell)
+                self.cells.append(bg)
+
+    def _run(self, tasks, n, metric, client):
+        from distributed import as_completed
+
+        from snakevhc.app.sweep.engine import dask_client, submit, warm_workers
+        t0 = time.perf_counter()
+        last = 0.0
+        try:
+            with dask_client() as dc:
+                warm_workers(dc)
+                futs = submit(dc, tasks, run_task)
+                index = {f.key: i for i, f in enumerate(futs)}
+                for fut in as_completed(futs):
+                    if self.cancel.is_set():
+                        dc.cancel(futs)
+                        break
+                    i = index[fut.key]
+                    row = fut.result()
+                    j, k = divmod(i, n)
+                    self.Z[j, k] = row[metric] if row["status"] == "ok" else math.nan
+                    self.diverged[j, k] = row["status"] != "ok"
+                    self.done += 1
+                    self.progress.value = 100.0 * self.done / len(tasks)
+                    now = time.perf_counter()
+                    if now - last >= REDRAW_S or self.done == len(tasks):
+                        last = now
+                        self._draw(metric)
+                        self.status.content = f"{self.done}/{len(tasks)} runs done ({now - t0:.1f} s)"
+            nd = int(self.diverged.sum())
+            what = "cancelled" if self.cancel.is_set() else "complete"
+            self.status.content = (f"sweep {what}: {self.done}/{len(tasks)} runs done, {nd} diverged, "
+                                   f"{time.perf_counter() - t0:.1f} s")
+        except Exception as exc:  # noqa: BLE001 - the page keeps working
+            traceback.print_exc()
+            self.status.content = f"sweep failed: {type(exc).__name__}: {exc}"
+        finally:
+            self.start_b.disabled = False
+            self.cancel_b.disabled = True
+
+    def _draw(self, metric):
+        from snakevhc.app.sweep.heatmap import heatmap_rgb
+        xk, xs, yk, ys = self.axes
+        self.image.image = heatmap_rgb(xs, ys, self.Z, f"gains.{xk}", f"gains.{yk}", metric)
+
+    # ------------------------------------------------------------------ cells
+    def _on_cell(self, ev):
+        if ev.client is None or self.axes is None:
+            return
+        xk, xs, yk, ys = self.axes
+        label = ev.target.value
+        for y in ys:
+            for x in xs:
+                if cell_label(x, y) == label:
+                    self.dash.propose({f"gains.{xk}": x, f"gains.{yk}": y}, ev.client,
+                                      f"sweep cell {xk} = {x:.4g}, {yk} = {y:.4g}")
+                    return

@@ -1,0 +1,81 @@
+"""The Sweep tab in a real browser: a 3x3 sweep started from the page runs on a real Dask
+LocalCluster inside the served dashboard, the heat map completes, and a clicked cell's gains
+reach the live loop through ``params`` (checked over Zenoh, as any observer would)."""
+import os
+import pathlib
+import re
+import time
+
+import numpy as np
+import pytest
+
+from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
+playwright = pytest.importorskip("playwright.sync_api")
+
+from snakevhc.app.link import wire  # noqa: E402
+from snakevhc.app.link.params import request  # noqa: E402
+from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
+
+VIEW = (1100, 760)
+
+
+def _artifacts() -> pathlib.Path:
+    d = pathlib.Path(os.environ.get("SNAKEVHC_ARTIFACTS", "artifacts"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _params(session):
+    r = request(session, wire.keys("sim").params, {}, 3.0)
+    assert r["ok"], r
+    return r["scenario"]
+
+
+def test_sweep_from_the_page_and_load_a_cell():
+    srv = Served(scale=20)
+    session = None
+    try:
+        srv.__enter__()
+        session = open_session("peer", listen=[], connect=[srv.endpoint])
+        g0 = _params(session).get("gains", {})
+        k0, v0 = g0.get("K_tran", 0.6), g0.get("v", 0.05)
+        with playwright.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": VIEW[0], "height": VIEW[1]})
+                page.goto(srv.url)
+                try:
+                    page.get_by_text("linked").first.wait_for(timeout=90_000)
+                except playwright.Error:
+                    page.screenshot(path=str(_artifacts() / "dashboard-sweep-load.png"))
+                    raise
+                page.get_by_role("tab", name="Sweep").click()
+                box = page.get_by_label("duration [s]", exact=True)
+                box.fill("2")
+                box.press("Enter")
+                page.wait_for_timeout(500)
+                page.get_by_role("button", name="Start sweep").click()
+                try:
+                    page.get_by_text(re.compile(r"sweep complete: 9/9 runs done, 0 diverged")).first.wait_for(
+                        timeout=120_000)
+                finally:
+                    page.screenshot(path=str(_artifacts() / "dashboard-sweep.png"))
+                xs = np.linspace(0.5 * k0, 1.5 * k0, 3)
+                ys = np.linspace(0.5 * v0, 1.5 * v0, 3)
+                page.get_by_role("button", name=f"{xs[2]:.4g}, {ys[0]:.4g}", exact=True).click()
+                t_end = time.time() + 15
+                while time.time() < t_end:
+                    g = _params(session).get("gains", {})
+                    if g.get("K_tran") == xs[2] and g.get("v") == ys[0]:
+                        break
+                    time.sleep(0.3)
+                assert g.get("K_tran") == xs[2] and g.get("v") == ys[0], g
+            finally:
+                browser.close()
+    finally:
+        if session is not None:
+            session.close()
+        (_artifacts() / "serve-sweep.log").write_text("".join(srv.lines))
+        srv.stop()
