@@ -7,7 +7,7 @@ import os
 import tempfile
 import time
 
-from snakevhc.app.sweep.engine import _cores, dask_client, run_distributed, warm_workers
+from snakevhc.app.sweep.engine import cores, dask_client, run_distributed, warm_workers
 from snakevhc.app.sweep.tasks import make_tasks
 
 
@@ -27,15 +27,15 @@ def _sweep(client, tasks) -> dict:
 def bench_sweep(quick: bool = False) -> dict:
     """The figures of ``snakevhc bench sweep`` (see the README)."""
     n, duration = (8, 60.0) if quick else (24, 60.0)
-    cores = _cores()
+    n_cores = cores()
     tasks = _tasks(n, duration)
-    out = {"tasks": n, "run_s": duration, "cores": cores, "load_before": list(os.getloadavg())}
+    out = {"tasks": n, "run_s": duration, "cores": n_cores, "load_before": list(os.getloadavg())}
     with tempfile.TemporaryDirectory() as cache:
         env = {"NUMBA_CACHE_DIR": cache}
         with dask_client(workers=1, env=env) as c1:
             out["compile_cold_s"] = list(warm_workers(c1).values())[0]   # empty cache: numba compiles
             one = _sweep(c1, tasks)
-        with dask_client(workers=cores, env=env) as cn:
+        with dask_client(workers=n_cores, env=env) as cn:
             out["warm_from_shared_cache_s"] = list(warm_workers(cn).values())   # cache filled above: load only
             many = _sweep(cn, tasks)
     same = all(a[k] == b[k] for a, b in zip(one.pop("rows"), many.pop("rows")) for k in ("P1", "P4", "rms_dist"))
@@ -44,7 +44,7 @@ def bench_sweep(quick: bool = False) -> dict:
     # overhead: the one-worker sweep's wall beyond the runs' own compute, per task, vs that compute
     out["overhead_per_task_s"] = (one["wall_s"] - one["compute_s"]) / n
     out["overhead_fraction"] = (one["wall_s"] - one["compute_s"]) / one["compute_s"]
-    out["overhead_fraction_cluster"] = (many["wall_s"] * cores - many["compute_s"]) / many["compute_s"]
+    out["overhead_fraction_cluster"] = (many["wall_s"] * n_cores - many["compute_s"]) / many["compute_s"]
     return out
 
 

@@ -13,6 +13,7 @@ import traceback
 
 import numpy as np
 
+from snakevhc.app.sweep.engine import cores
 from snakevhc.app.sweep.tasks import METRICS, make_tasks, run_task
 
 GAINS = ("K_P", "K_D", "eps", "k_N", "k1", "k2", "K_z", "K_lam", "K_tran", "v")
@@ -57,6 +58,8 @@ class SweepPanel:
         self.duration = g.add_number("duration [s]", 30.0, min=0.5, max=3600.0, step=0.5,
                                      hint="robot seconds per run; the metrics' window is its second half")
         self.metric = g.add_dropdown("metric", METRICS, initial_value="rms_dist")
+        self.workers = g.add_number("workers", max(1, cores() - 1), min=1, max=256, step=1,
+                                    hint="local worker processes (default: all cores but one, left to the live loop)")
         self.start_b = g.add_button("Start sweep")
         self.start_b.on_click(self._on_start)
         self.cancel_b = g.add_button("Cancel sweep", disabled=True)
@@ -94,8 +97,8 @@ class SweepPanel:
             self.done = 0
             self.cancel.clear()
             self._make_cells(xk, xs, yk, ys)
-            self.thread = threading.Thread(target=self._run, args=(tasks, n, self.metric.value, ev.client),
-                                           name="sweep-panel", daemon=True)
+            args = (tasks, n, self.metric.value, int(self.workers.value))
+            self.thread = threading.Thread(target=self._run, args=args, name="sweep-panel", daemon=True)
             self.start_b.disabled = True
             self.cancel_b.disabled = False
             self.progress.value = 0.0
@@ -112,14 +115,14 @@ class SweepPanel:
                 bg.on_click(self._on_cell)
                 self.cells.append(bg)
 
-    def _run(self, tasks, n, metric, client):
+    def _run(self, tasks, n, metric, workers):
         from distributed import as_completed
 
         from snakevhc.app.sweep.engine import dask_client, submit, warm_workers
         t0 = time.perf_counter()
         last = 0.0
         try:
-            with dask_client() as dc:
+            with dask_client(workers=workers) as dc:
                 warm_workers(dc)
                 futs = submit(dc, tasks, run_task)
                 index = {f.key: i for i, f in enumerate(futs)}

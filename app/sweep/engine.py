@@ -11,7 +11,8 @@ import time
 from snakevhc.app.sweep.tasks import Task, run_task, warm_up
 
 
-def _cores() -> int:
+def cores() -> int:
+    """The cores this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -32,7 +33,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, quiet:
         finally:
             client.close()
         return
-    cluster = LocalCluster(n_workers=workers or _cores(), processes=True, threads_per_worker=1,
+    cluster = LocalCluster(n_workers=workers or cores(), processes=True, threads_per_worker=1,
                            host="127.0.0.1", dashboard_address=None, silence_logs=level,
                            **({"env": dict(env)} if env else {}))
     client = Client(cluster)
@@ -79,4 +80,4 @@ def run_serial(tasks: list[Task], on_result=None, fn=run_task, **kw) -> list[dic
     return rows
 
 
-__all__ = ["dask_client", "run_distributed", "run_serial", "submit", "warm_workers"]
+__all__ = ["cores", "dask_client", "run_distributed", "run_serial", "submit", "warm_workers"]

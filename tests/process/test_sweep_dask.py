@@ -109,3 +109,54 @@ def test_sweep_cli_writes_table_and_heatmap(tmp_path):
     assert "8 runs (4 points x 1 perturbations x 2 seeds), 0 diverged" in r.stdout
 
 
+
+
+def test_tune_prunes_hopeless_runs_explicitly(client):
+    """Optuna's pruners do not take multi-objective studies: the |h| rule stops the runs itself."""
+    from snakevhc.app.sweep.grid import parse_range
+    from snakevhc.app.sweep.tasks import PruneRule
+    from snakevhc.app.sweep.tune import TuneSpec, tune
+    spec = TuneSpec("paper-circle", [parse_range("gains.K_tran=0.3:1")], ["rms_dist", "P4"], seeds=(0, 1),
+                    fixed=NOISY, duration=4.0, trials=3, rule=PruneRule(chunk_s=1.0, after=0.0, h_frac=0.5))
+    res = tune(spec, client)
+    assert [t["state"] for t in res["trials"]] == ["pruned"] * 3 and res["front"] == []
+    assert all(any(r["t_stop"] == 1.0 and "mean |h|" in r["message"] for r in t["runs"]) for t in res["trials"])
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path):
+    """The README's two commands (`dask scheduler`, `dask worker tcp://...`) and `--scheduler`."""
+    from support.procs import free_port
+    port = free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    logs = [open(tmp_path / n, "w") for n in ("scheduler.log", "worker.log")]
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=logs[0], stderr=logs[0])]
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", addr, "--nworkers", "1",
+                                       "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                                      stdout=logs[1], stderr=logs[1]))
+        from distributed import Client
+        with Client(addr, timeout="60s") as c:
+            c.wait_for_workers(1, timeout=60)
+        out = tmp_path / "s.json"
+        r = _snakevhc("sweep", "paper-circle", "--grid", "gains.K_tran=0.5,1.0", "--seeds", "2",
+                      "--set", "noise.sigma_theta=0.07", "--duration", "2", "--scheduler", addr, "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        assert f"on 1 Dask workers at {addr}" in r.stdout
+        runs = json.loads(out.read_text())["runs"]
+        tasks = make_tasks("paper-circle", [("gains.K_tran=0.5",), ("gains.K_tran=1.0",)], seeds=(0, 1),
+                           fixed=NOISY, duration=2.0)
+        ser = run_serial(tasks)
+        assert [r["command"] for r in runs] == [t.command() for t in tasks]
+        assert all(a[k] == b[k] for a, b in zip(runs, ser) for k in ("P1", "P3", "P4", "rms_dist"))
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        for f in logs:
+            f.close()
