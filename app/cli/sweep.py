@@ -92,7 +92,7 @@ def _setup(args):
 
 def cmd_sweep(args) -> int:
     """``snakevhc sweep SCENARIO --grid ...``."""
-    from snakevhc.app.sweep.table import aggregate, task_rows, text_table, write
+    from snakevhc.app.sweep.table import aggregate, clean, task_rows, text_table, write
     try:
         axes = [parse_grid(g) for g in args.grid]
         perturbs, seeds = _setup(args)
@@ -140,10 +140,11 @@ def cmd_sweep(args) -> int:
         from snakevhc.app.sweep.heatmap import save_heatmap
         save_heatmap(args.heatmap, pts, keys[0], keys[1], f"{args.metric}_{args.stat}")
     if args.json:
-        print(json.dumps({"meta": meta, "points": pts, "runs": runs}, default=str))
+        print(json.dumps({"meta": meta, "points": [{k: clean(v) for k, v in p.items()} for p in pts],
+                          "runs": [{k: clean(v) for k, v in r.items()} for r in runs]}))
     else:
         print(text_table(pts, keys, args.stat))
-        n_div = sum(r["status"] == "diverged" for r in runs)
+        n_div = sum(r["status"] != "ok" for r in runs)
         print(f"{len(tasks)} runs ({len(pts)} points x {len(perturbs)} perturbations x {len(seeds)} seeds), "
               f"{n_div} diverged, {wall:.1f} s wall on {where}")
     return 0
@@ -155,6 +156,7 @@ def _fmt(v):
 
 def cmd_tune(args) -> int:
     """``snakevhc tune SCENARIO --vary ... --objective ...``."""
+    from snakevhc.app.sweep.table import clean_tree
     from snakevhc.app.sweep.tune import TuneSpec, evaluate, parse_constraint, parse_objectives, tune
     try:
         ranges = [parse_range(v) for v in args.vary]
@@ -192,12 +194,12 @@ def cmd_tune(args) -> int:
                objectives=objectives, constraints=args.constraint, scenario=args.scenario)
     if args.out:
         with open(args.out, "w") as f:
-            json.dump(res, f, indent=1, default=str)
+            json.dump(clean_tree(res), f, indent=1)
     if args.plot:
         from snakevhc.app.sweep.heatmap import save_pareto
         save_pareto(args.plot, res["trials"], res["front"], objectives)
     if args.json:
-        print(json.dumps(res, default=str))
+        print(json.dumps(clean_tree(res)))
         return 0
     keys = [r.key for r in ranges]
     states = [t["state"] for t in res["trials"]]

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import time
 
-from snakevhc.app.sweep.tasks import Task, run_task, warm_up
+from snakevhc.app.sweep.tasks import METRICS, Task, run_task, warm_up
 
 
 def cores() -> int:
@@ -64,10 +65,19 @@ def run_distributed(client, tasks: list[Task], on_result=None, fn=run_task, **kw
     rows: list = [None] * len(tasks)
     for fut in as_completed(futs):
         i = index[fut.key]
-        rows[i] = fut.result()
+        try:
+            rows[i] = fut.result()
+        except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: reported in the table, not fatal
+            rows[i] = lost_row(tasks[i], exc)
         if on_result:
             on_result(i, rows[i])
     return rows
+
+
+def lost_row(task: Task, exc: BaseException) -> dict:
+    """The row of a task that raised instead of returning (a worker lost too often, a bug)."""
+    return {"point": task.point, "perturb": task.perturb, "seed": task.seed, **dict.fromkeys(METRICS, math.nan),
+            "status": "error", "t_stop": math.nan, "message": f"{type(exc).__name__}: {exc}", "wall_s": math.nan}
 
 
 def run_serial(tasks: list[Task], on_result=None, fn=run_task, **kw) -> list[dict]:

@@ -48,30 +48,40 @@ def aggregate(rows: list[dict], axes_keys) -> list[dict]:
     for p in sorted(points):
         rs = points[p]
         d = {"point": p, **{k: rs[0][k] for k in axes_keys}, "runs": len(rs),
-             "diverged": sum(r["status"] == "diverged" for r in rs)}
+             "diverged": sum(r["status"] in ("diverged", "error") for r in rs)}
         for m in METRICS:
             v = np.array([r[m] for r in rs], float)
             bad = d["diverged"] > 0 or not np.all(np.isfinite(v) | np.isinf(v))
             d[f"{m}_mean"] = math.nan if bad else float(np.mean(v))
             d[f"{m}_worst"] = math.nan if bad else float(np.max(v))
         d["status"] = "ok" if d["diverged"] == 0 else "; ".join(
-            f"seed {r['seed']} perturb {r['perturb']}: {r['message']}" for r in rs if r["status"] == "diverged")
+            f"seed {r['seed']} perturb {r['perturb']}: {r['message']}" for r in rs if r["status"] != "ok")
         out.append(d)
     return out
 
 
-def _clean(v):
+def clean(v):
+    """A value for JSON: nan -> None, +-inf -> "inf"/"-inf"."""
     if isinstance(v, float) and not math.isfinite(v):
         return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
     return v
+
+
+def clean_tree(v):
+    """``clean`` applied through nested dicts, lists and tuples."""
+    if isinstance(v, dict):
+        return {str(k): clean_tree(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [clean_tree(x) for x in v]
+    return clean(v)
 
 
 def write(path: str, runs: list[dict], points: list[dict], meta: dict) -> None:
     """``.csv``: one line per run (the aggregates in ``FILE.points.csv``); ``.json``: everything."""
     if path.endswith(".json"):
         with open(path, "w") as f:
-            json.dump({"meta": meta, "runs": [{k: _clean(v) for k, v in r.items()} for r in runs],
-                       "points": [{k: _clean(v) for k, v in p.items()} for p in points]}, f, indent=1)
+            json.dump({"meta": meta, "runs": [{k: clean(v) for k, v in r.items()} for r in runs],
+                       "points": [{k: clean(v) for k, v in p.items()} for p in points]}, f, indent=1)
         return
     if not path.endswith(".csv"):
         raise ValueError(f"--out must end in .csv or .json, got {path!r}")
@@ -105,4 +115,4 @@ def text_table(points: list[dict], axes_keys, stat: str = "mean") -> str:
     return "\n".join(lines)
 
 
-__all__ = ["aggregate", "task_rows", "text_table", "write"]
+__all__ = ["aggregate", "clean", "clean_tree", "task_rows", "text_table", "write"]
