@@ -54,8 +54,8 @@ def add_parser(sub) -> None:
     tu.add_argument("--trials", type=int, default=50, help="trials (default 50)")
     tu.add_argument("--sampler-seed", type=int, default=0, help="Optuna sampler seed (default 0)")
     tu.add_argument("--prune-after", type=float, default=0.5, metavar="F",
-                    help="prune runs whose mean |h| after this fraction of the run has not dropped below "
-                         "max(|h(0)|, --prune-h) (default 0.5; 'inf' disables)")
+                    help="prune runs whose |h| after this fraction of the run is still above max(|h| after "
+                         "the first 5 s, --prune-h) (default 0.5; 'inf' disables)")
     tu.add_argument("--prune-h", type=float, default=0.5, metavar="H", help="the |h| floor of the rule (default 0.5)")
     tu.add_argument("--out", metavar="FILE.json", help="write every trial and the front")
     tu.add_argument("--plot", metavar="FILE.png", help="plot the trials and the Pareto front")

@@ -31,10 +31,28 @@ def cell_label(x: float, y: float) -> str:
     return f"{x:.4g}, {y:.4g}"
 
 
-class SweepPanel:
-    """The Sweep tab of one :class:`Dashboard` (``dash``): ``.sc``, ``.propose``, ``.say``."""
+def build(dash, tabs=None) -> SweepPanel:
+    """The Sweep panel of ``dash``: in a new "Sweep" tab of ``tabs``, or (tabs None) in the
+    GUI container open now (``with tabs.add_tab("Sweep"): sweep_panel.build(self)``)."""
+    return SweepPanel(dash, tabs)
 
-    def __init__(self, dash, tabs):
+
+def _guard(fn):
+    """GUI callbacks never raise into viser: errors become a message on the page."""
+    def wrapper(self, ev):
+        try:
+            return fn(self, ev)
+        except Exception as exc:  # noqa: BLE001
+            traceback.print_exc()
+            self.dash.say(f"sweep: {type(exc).__name__}: {exc}", bad=True, client=ev.client)
+    return wrapper
+
+
+class SweepPanel:
+    """The Sweep panel of one :class:`Dashboard` (``dash``): reads ``dash.sc``, sends a cell's gains
+    through the dashboard's edit workflow (``dash.edits.propose`` or ``dash.propose``)."""
+
+    def __init__(self, dash, tabs=None):
         self.dash = dash
         self.gui = dash.server.gui
         self.lock = threading.Lock()
@@ -43,8 +61,11 @@ class SweepPanel:
         self.cells = []          # button groups, top row first
         self.axes = None         # (xkey, xs, ykey, ys) of the last sweep
         self.done = 0
-        with tabs.add_tab("Sweep"):
+        if tabs is None:
             self._build()
+        else:
+            with tabs.add_tab("Sweep"):
+                self._build()
 
     def _build(self):
         g = self.gui
@@ -70,6 +91,7 @@ class SweepPanel:
         self.cell_folder = g.add_folder("Load a cell (x, y)")
 
     # ------------------------------------------------------------------ start / run
+    @_guard
     def _on_start(self, ev):
         with self.lock:
             if self.thread is not None and self.thread.is_alive():
@@ -159,6 +181,7 @@ class SweepPanel:
         self.image.image = heatmap_rgb(xs, ys, self.Z, f"gains.{xk}", f"gains.{yk}", metric)
 
     # ------------------------------------------------------------------ cells
+    @_guard
     def _on_cell(self, ev):
         if ev.client is None or self.axes is None:
             return
@@ -167,6 +190,13 @@ class SweepPanel:
         for y in ys:
             for x in xs:
                 if cell_label(x, y) == label:
-                    self.dash.propose({f"gains.{xk}": x, f"gains.{yk}": y}, ev.client,
-                                      f"sweep cell {xk} = {x:.4g}, {yk} = {y:.4g}")
+                    self._propose({f"gains.{xk}": x, f"gains.{yk}": y}, ev.client,
+                                  f"sweep cell {xk} = {x:.4g}, {yk} = {y:.4g}")
                     return
+
+    def _propose(self, changes, client, label):
+        """Like any edit on the page: validate, analyse, confirm if predicted unstable, send to params."""
+        edits = getattr(self.dash, "edits", None)
+        if edits is not None and hasattr(edits, "propose"):
+            return edits.propose(changes, client, tab="Sweep", label=label)
+        return self.dash.propose(changes, client, label)

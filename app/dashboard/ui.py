@@ -21,7 +21,7 @@ from snakevhc.app.link import wire
 from snakevhc.control.analysis import analyse, report_markdown
 from snakevhc.app.dashboard.drawing import DrawState, ground_hit
 from snakevhc.app.dashboard.observer import HIST_FIELDS
-from snakevhc.app.dashboard.sweep_panel import SweepPanel
+from snakevhc.app.dashboard import sweep_panel
 from snakevhc.app.runtime.engine import STATUS_LAMDOT, STATUS_NONFINITE, STATUS_PHI0, STATUS_TEXT
 from snakevhc.app.link.params import SETTABLE
 from snakevhc.app.scenario import ScenarioError, from_dict
@@ -193,7 +193,7 @@ class Dashboard:
             self.robot_md = gui.add_markdown("")
         with tabs.add_tab("Files"):
             self._build_files()
-        self.sweep_panel = SweepPanel(self, tabs)
+        self.sweep_panel = sweep_panel.build(self, tabs)
         self.server.scene.on_click()(self._on_click)
         self._show_scenario(self.sc)
 

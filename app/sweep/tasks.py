@@ -7,12 +7,11 @@ the task runs.
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import shlex
 import time
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from snakevhc.app.scenario.schema import apply_overrides, from_dict, load_scenario
 
@@ -79,19 +78,27 @@ def _row(task: Task, res, wall: float) -> dict:
     return row
 
 
+def _run(sim, progress=None, chunk=None):
+    """``sim.run`` as ``simulate`` calls it, keeping no per-period records where the runtime allows."""
+    kw = {"keep_every": None} if "keep_every" in inspect.signature(sim.run).parameters else {}
+    if chunk is not None:
+        kw["chunk"] = chunk
+    return sim.run(progress=progress, **kw)
+
+
 def run_task(task: Task) -> dict:
     """Run one task headless to the end (or divergence): its row of the table."""
-    from snakevhc.app.runtime.simulation import simulate
+    from snakevhc.app.runtime.simulation import Simulation
     t0 = time.perf_counter()
-    res = simulate(task.scenario())
+    res = _run(Simulation(task.scenario()))
     return _row(task, res, time.perf_counter() - t0)
 
 
 @dataclass(frozen=True)
 class PruneRule:
-    """A run is hopeless when, after the fraction ``after`` of its robot time, the mean |h| over
-    the latest chunk of ``chunk_s`` seconds is still above max(``h_frac`` x |h(0)|, ``h_min``)
-    (it has made no progress towards the path), or when it diverged."""
+    """A run is hopeless when, after the fraction ``after`` of its robot time, |h| is still above
+    max(``h_frac`` x |h| at the end of the first chunk, ``h_min``): no progress towards the path.
+    |h| is read every ``chunk_s`` seconds of robot time."""
 
     chunk_s: float = 5.0
     after: float = 0.5
@@ -99,43 +106,46 @@ class PruneRule:
     h_min: float = 0.5
 
 
-def run_task_chunked(task: Task, rule: PruneRule | None = None) -> dict:
-    """Run a task in chunks of robot time with ``Simulation.advance``; stop early if hopeless.
+class _Hopeless(Exception):
+    pass
 
-    The row carries ``pruned`` and ``h_trace`` [(t, mean |h| of the chunk)], the intermediate
-    values a tuner watches. A run that is not pruned gives the same metrics as ``run_task``.
+
+def run_task_chunked(task: Task, rule: PruneRule | None = None) -> dict:
+    """Run a task in chunks of ``rule.chunk_s`` robot seconds (``Simulation.run`` advancing the
+    compiled loop chunk by chunk); stop it as soon as its |h| is hopeless.
+
+    The row carries ``pruned`` and ``h_trace`` [(t, |h(t)|) at each chunk end], the intermediate
+    values a tuner watches. A run that is not pruned gives exactly the metrics of ``run_task``
+    (the runtime's metrics do not depend on the chunking).
     """
-    from snakevhc.app.runtime.engine import REC, REC_SIZE
-    from snakevhc.app.runtime.simulation import Simulation, finish
+    from snakevhc.app.runtime.simulation import REC, Simulation
     rule = rule or PruneRule()
     t0 = time.perf_counter()
     sc = task.scenario()
     sim = Simulation(sc)
+    ih = REC["h_true"] if "h_true" in REC else REC["h"]
+    trace: list = []
+    limit = [math.inf]
+
+    def progress(frac):
+        h = abs(float(sim.last_record[ih]))
+        trace.append((sim.t, h))
+        if len(trace) == 1:  # the reference the later chunks must improve on
+            limit[0] = max(rule.h_frac * h, rule.h_min)
+        elif frac < 1.0 and sim.t >= rule.after * sc.duration and not h <= limit[0]:
+            raise _Hopeless(h)
+
     n_chunk = max(1, int(round(rule.chunk_s / sc.control_period)))
-    total = sc.n_periods
-    parts, trace, h0, pruned = [], [], None, False
-    ih = REC["h"]
-    while sim.k < total and sim.status == 0:
-        r = sim.advance(min(n_chunk, total - sim.k))
-        if not len(r):
-            break
-        parts.append(r)
-        if h0 is None:
-            h0 = abs(float(r[0, ih]))
-        mh = float(np.mean(np.abs(r[:, ih])))
-        trace.append((sim.t, mh))
-        limit = max(rule.h_frac * h0, rule.h_min)
-        if sim.k < total and sim.t >= rule.after * sc.duration and mh > limit:
-            pruned = True
-            break
-    rec = np.concatenate(parts) if parts else np.zeros((0, REC_SIZE))
-    res = finish(sc, rec, sim.status, sim.t, time.perf_counter() - t0)
-    row = _row(task, res, time.perf_counter() - t0)
-    row.update(pruned=pruned, h_trace=trace)
-    if pruned:
-        row["status"] = "pruned"
-        row["message"] = (f"pruned at t = {sim.t:.3f} s: mean |h| {mh:.4g} > "
-                          f"max({rule.h_frac:g} x |h(0)|, {rule.h_min:g}) = {limit:.4g}")
+    try:
+        res = _run(sim, progress, n_chunk)
+    except _Hopeless as exc:
+        row = {"point": task.point, "perturb": task.perturb, "seed": task.seed, **dict.fromkeys(METRICS, math.nan),
+               "status": "pruned", "t_stop": sim.t, "wall_s": time.perf_counter() - t0,
+               "message": (f"pruned at t = {sim.t:.3f} s: |h| = {exc.args[0]:.4g} > max({rule.h_frac:g} x |h| "
+                           f"after the first chunk, {rule.h_min:g}) = {limit[0]:.4g}")}
+    else:
+        row = _row(task, res, time.perf_counter() - t0)
+    row.update(pruned=row["status"] == "pruned", h_trace=trace)
     return row
 
 

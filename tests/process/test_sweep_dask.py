@@ -120,7 +120,8 @@ def test_tune_prunes_hopeless_runs_explicitly(client):
                     fixed=NOISY, duration=4.0, trials=3, rule=PruneRule(chunk_s=1.0, after=0.0, h_frac=0.5))
     res = tune(spec, client)
     assert [t["state"] for t in res["trials"]] == ["pruned"] * 3 and res["front"] == []
-    assert all(any(r["t_stop"] == 1.0 and "mean |h|" in r["message"] for r in t["runs"]) for t in res["trials"])
+    assert all(any(r["t_stop"] == 2.0 and "pruned at t = 2.000 s" in r["message"] for r in t["runs"])
+               for t in res["trials"])
 
 
 def test_sweep_on_an_existing_scheduler(tmp_path):

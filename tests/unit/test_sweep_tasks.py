@@ -30,9 +30,10 @@ def test_chunked_equals_whole_and_prunes_hopeless_runs():
     chunked = run_task_chunked(t, PruneRule(chunk_s=0.7, after=math.inf))
     assert not chunked["pruned"] and all(whole[k] == chunked[k] for k in METRICS)
     assert [round(tt, 6) for tt, _ in chunked["h_trace"]][:2] == [0.7, 1.4]
-    # from p(0) = (-4, 1) the snake is still far from the circle after 1 s: hopeless by a strict rule
+    # from p(0) = (-4, 1) the snake is still far from the circle after 2 s: hopeless by a strict rule
     pr = run_task_chunked(t, PruneRule(chunk_s=1.0, after=0.0, h_frac=0.5))
-    assert pr["pruned"] and pr["status"] == "pruned" and pr["t_stop"] == 1.0 and "mean |h|" in pr["message"]
+    assert pr["pruned"] and pr["status"] == "pruned" and pr["t_stop"] == 2.0 and "|h| =" in pr["message"]
+    assert math.isnan(pr["P1"]) and len(pr["h_trace"]) == 2
 
 
 def test_diverged_point_is_reported_not_fatal():
