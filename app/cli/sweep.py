@@ -208,12 +208,16 @@ def cmd_tune(args) -> int:
     cols = ["trial"] + keys + objectives + [o + "_worst" for o in objectives]
     print("Pareto front (robust means over " f"{len(seeds)} seeds x {len(perturbs)} perturbations):")
     print("  ".join(f"{c:>12s}" for c in cols))
+    if not res["front"]:
+        print("  (no complete trial meets the constraints)")
     for r in res["front"]:
         print("  ".join(f"{(str(r[c]) if c == 'trial' else _fmt(r[c])):>12s}" for c in cols))
     for r in res["front"]:
         print(f"trial {r['trial']} replay:")
         for run in r["runs"]:
             print(f"  {run['command']}    # " + ", ".join(f"{o} = {run[o]!r}" for o in objectives))
-    print(f"{len(states)} trials: {states.count('ok')} complete, {states.count('pruned')} pruned (hopeless |h|), "
-          f"{states.count('diverged')} diverged; {res['wall_s']:.1f} s wall on {len(warm)} Dask workers")
+    infeasible = sum(t["state"] == "ok" and not t["feasible"] for t in res["trials"])
+    print(f"{len(states)} trials: {states.count('ok')} complete ({infeasible} outside the constraints), "
+          f"{states.count('pruned')} pruned (hopeless |h|), {states.count('diverged')} diverged; "
+          f"{res['wall_s']:.1f} s wall on {len(warm)} Dask workers")
     return 0

@@ -108,8 +108,10 @@ def tune(spec: TuneSpec, client, on_trial=None) -> dict:
     def constraints(ft):
         return ft.user_attrs.get("constraint", [math.inf] * len(spec.constraints))
 
-    sampler = optuna.samplers.TPESampler(seed=spec.sampler_seed, multivariate=True,
-                                         constraints_func=constraints if spec.constraints else None)
+    # Optuna >= 5 takes constraints from Trial.set_constraint; older ones from constraints_func
+    per_trial = hasattr(optuna.trial.Trial, "set_constraint")
+    kw = {"constraints_func": constraints} if spec.constraints and not per_trial else {}
+    sampler = optuna.samplers.TPESampler(seed=spec.sampler_seed, multivariate=True, **kw)
     study = optuna.create_study(directions=["minimize"] * len(spec.objectives), sampler=sampler)
     slots = max(1, sum(client.nthreads().values()))
     pending: dict = {}      # trial number -> (trial, params, tasks, futures)
@@ -162,6 +164,9 @@ def tune(spec: TuneSpec, client, on_trial=None) -> dict:
             if spec.constraints:
                 c = [_violation(con, means) for con in spec.constraints]
                 tr.set_user_attr("constraint", c)
+                if per_trial:
+                    for (name, op, v), x in zip(spec.constraints, c):
+                        tr.set_constraint(f"{name}{op}{v:g}", x)
                 rec["feasible"] = all(x <= 0 for x in c)
             else:
                 rec["feasible"] = True
