@@ -98,7 +98,7 @@ def test_tune_beats_paper_gains_and_the_replay_command_reproduces():
 def test_sweep_cli_writes_table_and_heatmap(tmp_path):
     out, png = tmp_path / "s.json", tmp_path / "s.png"
     r = _snakevhc("sweep", "paper-circle", "--grid", "gains.K_tran=0.2:1.2:2", "--grid", "gains.v=0.03,0.09",
-                  "--seeds", "2", "--set", "noise.sigma_theta=0.07", "--duration", "2", "--workers", "2",
+                  "--seeds", "2", "--set", "noise.sigma_theta=0.07", "--duration", "2", "--workers", "1",
                   "--out", str(out), "--heatmap", str(png), "--metric", "P4")
     assert r.returncode == 0, r.stderr
     d = json.loads(out.read_text())
