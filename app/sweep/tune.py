@@ -3,7 +3,7 @@
 Each trial's gains are run on every seed x perturbation (robust: the objectives are their
 means); a run is stopped early when its |h| is hopeless (``PruneRule``). Optuna's pruners and
 ``trial.report`` do not support multi-objective studies, so the hopeless-|h| rule is applied
-explicitly inside each task, which records its intermediate values (mean |h| per chunk of
+explicitly inside each task, which records its intermediate values (|h| at the end of each chunk of
 robot time) in the trial's ``h_trace`` user attribute; a pruned run makes the trial PRUNED.
 """
 from __future__ import annotations
