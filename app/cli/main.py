@@ -16,6 +16,7 @@ PLUGIN_COMMANDS = {
     "router": "snakevhc.app.cli.nodes",
     "serve": "snakevhc.app.cli.serve",
     "warmup": "snakevhc.app.cli.warmup",
+    "sweep": "snakevhc.app.cli.sweep",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {
@@ -23,6 +24,7 @@ BENCH_TARGETS = {
     "zenoh": "snakevhc.app.bench.zenoh_link",
     "dashboard": "snakevhc.app.bench.dashboard",
     "paths": "snakevhc.app.bench.paths",
+    "sweep": "snakevhc.app.bench.sweep",
 }
 # bench target -> (module it needs, how to get it)
 BENCH_NEEDS = {"dashboard": ("playwright", "pip install 'snakevhc[bench]' and Debian's chromium "
