@@ -1,0 +1,197 @@
+"""A scripted session: a Simulation driven by events and parameter changes, all of it recorded.
+
+``Session`` is the loop a tuner runs (the dashboard's local loop can drive one too):
+``advance(n)`` runs n periods of the compiled loop, ``set_params(changes)`` applies a
+parameter change under the rules of the ``params`` service, ``event(name, ...)`` applies
+an event (``estop``: zero torque, latched until ``reset``; ``reset``: back to t = 0,
+optionally with ``set`` overrides of any scenario key; ``pause``/``resume``/``step`` are
+logged: the caller decides when to advance). With a recorder attached, every period and
+every accepted change lands in the recording with its period index, so ``resim`` can
+replay it. ``run(total, script)`` plays a script of ``Action``s.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import SETTABLE, ParamsService
+from snakevhc.app.record.capture import advance_captured
+from snakevhc.app.runtime.engine import REC_NAMES, REC_SIZE, STATUS_OK
+from snakevhc.app.runtime.simulation import RunResult, Simulation, finish
+from snakevhc.app.scenario import Scenario, ScenarioError
+
+CHUNK = 10_000
+PHYSICAL_EVENTS = ("estop", "reset")
+
+
+@dataclass(frozen=True)
+class Action:
+    """At session period index ``n`` (before that period runs): an event or a parameter change.
+
+    kind "params": ``values`` is the dotted-key change set; kind "event": ``name`` is the
+    event and ``values`` its fields (reset: {"set": {...}} optional).
+    """
+
+    n: int
+    kind: str
+    name: str = "set"
+    values: dict = field(default_factory=dict)
+
+
+def period_ns(scenario: Scenario) -> int:
+    """The control period in integer nanoseconds (recording time base)."""
+    return int(round(scenario.control_period * 1e9))
+
+
+class Session:
+    """See the module docstring. ``recorder``: a McapRecorder / BackgroundRecorder or None."""
+
+    def __init__(self, scenario: Scenario, recorder=None, settable=SETTABLE):
+        self.sim = Simulation(scenario)
+        self.recorder = recorder
+        self.n = 0             # periods since the session started
+        self.ns = 0            # recording time of the next period [ns]
+        self.seq = 0           # events, params and scenario messages so far
+        self.estopped = False
+        self.resets = 0
+        self.params = ParamsService(lambda: self.sim.scenario, self.sim.update, settable=settable)
+        self._scenario_message()
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.sim.scenario
+
+    @property
+    def status(self) -> int:
+        return self.sim.status
+
+    def _head(self) -> dict:
+        s = self.seq
+        self.seq += 1
+        return {"n": self.n, "k": self.sim.k, "t": self.sim.t, "seq": s}
+
+    def _scenario_message(self):
+        msg = self._head()
+        msg["toml"] = self.sim.scenario.to_toml()
+        if self.recorder is not None:
+            self.recorder.message("scenario", self.ns, msg)
+
+    def advance(self, n: int, chunk: int = CHUNK):
+        """Run up to n periods (fewer if the run stopped); returns (records, ys, us) of them."""
+        out = []
+        left = int(n)
+        T_ns = period_ns(self.sim.scenario)
+        while left > 0 and self.sim.status == STATUS_OK:
+            m = min(chunk, left)
+            k0 = self.sim.k
+            rec, ys, us = advance_captured(self.sim, m, estop=self.estopped)
+            if self.recorder is not None and len(rec):
+                self.recorder.periods(self.n, self.ns, T_ns, k0, rec, ys, us, self.estopped)
+            self.n += len(rec)
+            self.ns += T_ns * len(rec)
+            left -= m
+            out.append((rec, ys, us))
+            if len(rec) < m:
+                break
+        if not out:
+            N = self.sim.N
+            return np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1))
+        return tuple(np.concatenate([o[i] for o in out]) for i in range(3))
+
+    def set_params(self, changes: dict, dry_run: bool = False) -> dict:
+        """Apply a parameter change by the params service's rules; the service's reply as a dict."""
+        reply = json.loads(self.params.handle(json.dumps({"set": changes, "dry_run": dry_run}).encode()))
+        if reply.get("ok") and not dry_run:
+            msg = self._head()
+            msg["set"] = changes
+            if self.recorder is not None:
+                self.recorder.message("params", self.ns, msg)
+        return reply
+
+    def event(self, name: str, **fields) -> None:
+        """Apply an event (see the module docstring); ScenarioError/WireError if it is refused."""
+        if name not in wire.EVENT_NAMES:
+            raise wire.WireError(f"unknown event {name!r}; known: {', '.join(wire.EVENT_NAMES)}")
+        head = {"n": self.n, "k": self.sim.k, "t": self.sim.t}
+        if name == "reset":
+            changes = fields.get("set") or {}
+            if not isinstance(changes, dict):
+                raise ScenarioError("reset: set must be a table of scenario keys")
+            sc = self.sim.scenario.with_overrides(changes) if changes else self.sim.scenario
+            self.sim.reset(sc)
+            self.estopped = False
+            self.resets += 1
+        elif name == "estop":
+            self.estopped = True
+        elif name == "set":
+            values = fields.get("values") or {}
+            if not isinstance(values, dict):
+                raise ScenarioError("set: values must be a table of scenario sections")
+            self.sim.update(self.sim.scenario.with_overrides(values))
+        msg = dict(head, seq=self.seq, event=name, fields=fields)
+        self.seq += 1
+        if self.recorder is not None:
+            self.recorder.message("events", self.ns, msg)
+        if name == "reset":
+            self._scenario_message()
+
+    def apply(self, action: Action) -> None:
+        if action.kind == "params":
+            reply = self.set_params(action.values)
+            if not reply.get("ok"):
+                raise ScenarioError(f"parameter change at period {action.n} refused: {reply.get('error')}")
+        elif action.kind == "event":
+            self.event(action.name, **action.values)
+        else:
+            raise ValueError(f"action kind must be 'params' or 'event', got {action.kind!r}")
+
+    def run(self, total: int, script=(), progress=None, keep: bool = False):
+        """Advance to session period ``total``, applying each Action at its period index.
+
+        Returns the records (keep=True) of all periods, else None.
+        """
+        acts = sorted(script, key=lambda a: a.n)
+        i = 0
+        kept = []
+        while self.n < total and self.sim.status == STATUS_OK:
+            while i < len(acts) and acts[i].n <= self.n:
+                self.apply(acts[i])
+                i += 1
+            stop = acts[i].n if i < len(acts) else total
+            rec, _, _ = self.advance(min(stop, total) - self.n)
+            if keep:
+                kept.append(rec)
+            if progress:
+                progress(self.n / total)
+        while i < len(acts) and acts[i].n <= self.n and self.sim.status == STATUS_OK:
+            self.apply(acts[i])  # actions at the very end
+            i += 1
+        return np.concatenate(kept) if keep and kept else (np.zeros((0, REC_SIZE)) if keep else None)
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.set_meta(periods=self.n, status=self.sim.status, resets=self.resets)
+            self.recorder.close()
+
+
+def record_run(scenario: Scenario, path, progress=None, background: bool = True, compression: str = "zstd"):
+    """A headless run (``snakevhc run ... --out FILE.mcap``): the RunResult, every period recorded."""
+    from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
+    cls = BackgroundRecorder if background else McapRecorder
+    rec = cls(path, robot="sim", record_fields=REC_NAMES, compression=compression,
+              extra_meta={"control_period": repr(scenario.control_period), "scenario": scenario.name})
+    ses = Session(scenario, recorder=rec)
+    t0 = time.perf_counter()
+    try:
+        records = ses.run(scenario.n_periods, progress=progress, keep=True)
+        wall = time.perf_counter() - t0
+    finally:
+        ses.close()
+    return finish(scenario, records, ses.sim.status, ses.sim.t, wall)
+
+
+__all__ = ["Action", "Session", "record_run", "period_ns", "RunResult"]
