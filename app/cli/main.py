@@ -12,6 +12,8 @@ PLUGIN_COMMANDS = {
     "controller": "snakevhc.app.cli.nodes",
     "router": "snakevhc.app.cli.nodes",
     "serve": "snakevhc.app.cli.serve",
+    "record": "snakevhc.app.cli.record",
+    "resim": "snakevhc.app.cli.record",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {
@@ -19,6 +21,7 @@ BENCH_TARGETS = {
     "zenoh": "snakevhc.app.bench.zenoh_link",
     "dashboard": "snakevhc.app.bench.dashboard",
     "paths": "snakevhc.app.bench.paths",
+    "record": "snakevhc.app.bench.record",
 }
 
 

@@ -70,13 +70,17 @@ def write_records(path: str, res, every: int):
 def cmd_run(args) -> int:
     """``snakevhc run SCENARIO``."""
     sc = load_scenario(args.scenario, args.overrides)
-    if args.out and not args.out.endswith((".npz", ".csv")):
-        raise ScenarioError(f"--out must end in .npz or .csv, got {args.out!r}")
+    if args.out and not args.out.endswith((".npz", ".csv", ".mcap")):
+        raise ScenarioError(f"--out must end in .npz, .csv or .mcap, got {args.out!r}")
     bar = ProgressBar(sc.name)
-    res = simulate(sc, progress=bar)
+    if args.out and args.out.endswith(".mcap"):  # every period, events and scenario: app.record
+        from snakevhc.app.record.session import record_run
+        res = record_run(sc, args.out, progress=bar)
+    else:
+        res = simulate(sc, progress=bar)
     bar.close()
     d = result_dict(res)
-    if args.out:
+    if args.out and not args.out.endswith(".mcap"):
         write_records(args.out, res, args.every)
     if args.json:
         print(json.dumps(d))

@@ -49,7 +49,7 @@ _INT = {"type": "integer"}
 _ARR = {"type": "array", "items": _NUM}
 
 
-def _obj(title: str, props: dict, required=None) -> bytes:
+def object_schema(title: str, props: dict, required=None) -> bytes:
     return json.dumps({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
                        "type": "object", "properties": props,
                        "required": list(required if required is not None else props)}).encode()
@@ -66,14 +66,14 @@ def state_schema() -> bytes:
     p = dict(_IDX)
     for f in STATE_FIELDS:
         p[f] = _ARR if f in ("phi", "phi_dot") else _NUM
-    return _obj("snakevhc.State", p)
+    return object_schema("snakevhc.State", p)
 
 
 def cmd_schema() -> bytes:
     p = dict(_IDX)
     p["u"] = {**_ARR, "description": "applied joint torques [N m]"}
     p["estop"] = {"type": "boolean"}
-    return _obj("snakevhc.Command", p)
+    return object_schema("snakevhc.Command", p)
 
 
 def record_schema(fields) -> bytes:
@@ -81,21 +81,21 @@ def record_schema(fields) -> bytes:
     for f in fields:
         if f not in p:
             p[f] = _NUM
-    return _obj("snakevhc.Record", p)
+    return object_schema("snakevhc.Record", p)
 
 
 def event_schema() -> bytes:
-    return _obj("snakevhc.Event", {**_IDX, "seq": _INT, "event": {"type": "string"},
+    return object_schema("snakevhc.Event", {**_IDX, "seq": _INT, "event": {"type": "string"},
                                    "fields": {"type": "object"}}, required=("seq", "event"))
 
 
 def params_schema() -> bytes:
-    return _obj("snakevhc.Params", {**_IDX, "seq": _INT, "set": {"type": "object"},
+    return object_schema("snakevhc.Params", {**_IDX, "seq": _INT, "set": {"type": "object"},
                                     "scenario": {"type": "object"}}, required=("seq", "set"))
 
 
 def scenario_schema() -> bytes:
-    return _obj("snakevhc.Scenario", {**_IDX, "seq": _INT, "toml": {"type": "string"}},
+    return object_schema("snakevhc.Scenario", {**_IDX, "seq": _INT, "toml": {"type": "string"}},
                 required=("seq", "toml"))
 
 

@@ -57,9 +57,11 @@ class McapRecorder:
     def _default_channel(self, name: str) -> int:
         if name in self._ch:
             return self._ch[name]
-        makers = {"state": ("snakevhc.State", schema.state_schema), "cmd": ("snakevhc.Command", schema.cmd_schema),
+        makers = {"state": ("snakevhc.State", schema.state_schema),
+                  "cmd": ("snakevhc.Command", schema.cmd_schema),
                   "telemetry": ("snakevhc.Record", lambda: schema.record_schema(self.record_fields)),
-                  "events": ("snakevhc.Event", schema.event_schema), "params": ("snakevhc.Params", schema.params_schema),
+                  "events": ("snakevhc.Event", schema.event_schema),
+                  "params": ("snakevhc.Params", schema.params_schema),
                   "scenario": ("snakevhc.Scenario", schema.scenario_schema)}
         title, make = makers[name]
         return self.channel(name, title, make())
@@ -189,7 +191,7 @@ class BackgroundRecorder:
             t0 = time.perf_counter()
             while True:
                 if self._error is not None or self._proc.poll() is not None:
-                    raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()})")
+                    raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()})") from None
                 try:
                     self._q.put((op, a), timeout=0.5)
                     break

@@ -1,0 +1,100 @@
+"""`snakevhc record` (a robot on the bus to MCAP) and `snakevhc resim` (re-simulate a recording)."""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+
+from snakevhc.app.link.zenoh import session as zsession
+
+EXIT_DIFFERS = 1
+
+
+def add_parser(subparsers) -> None:
+    """Add the record and resim subcommands."""
+    r = subparsers.add_parser("record", help="record a robot on the Zenoh bus (state, cmd, telemetry, events, "
+                                             "params) to an MCAP file")
+    r.add_argument("--robot", default="sim", help="robot id (snakevhc/<robot>/...; default sim)")
+    r.add_argument("-o", "--out", required=True, metavar="FILE.mcap", help="the recording to write")
+    r.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds of wall time (default: until Ctrl-C / SIGTERM)")
+    r.add_argument("--until-gone", action="store_true",
+                   help="stop when the robot's plant leaves the bus (its liveliness token is lost)")
+    r.add_argument("--params-every", type=float, default=0.5, metavar="S",
+                   help="poll the params service every S seconds to record the scenario and its changes")
+    r.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd")
+    r.add_argument("--quiet", action="store_true")
+    zsession.add_session_args(r, role="client")
+    r.set_defaults(func=cmd_record)
+
+    s = subparsers.add_parser("resim", help="re-simulate a recorded run: replay its events and parameter changes "
+                                            "and check it reproduces the recording bit for bit")
+    s.add_argument("file", metavar="FILE.mcap")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_resim)
+
+
+def _log(args, msg):
+    if not args.quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def cmd_record(args) -> int:
+    """``snakevhc record --robot ID -o FILE.mcap``."""
+    from snakevhc.app.link import wire
+    from snakevhc.app.record.bus import BusRecorder
+    if not args.out.endswith(".mcap"):
+        print(f"snakevhc: error: --out must end in .mcap, got {args.out!r}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print("snakevhc: error: --duration must be > 0", file=sys.stderr)
+        return 2
+    try:
+        wire.keys(args.robot)
+        s = zsession.session_from_args(args)
+    except (wire.WireError, zsession.SessionError) as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        rec = BusRecorder(s, args.robot, args.out, params_every=args.params_every, compression=args.compression)
+        _log(args, f"record[{args.robot}]: recording to {args.out}")
+        t_end = None if args.duration is None else time.monotonic() + args.duration
+        while not stop.wait(0.05):
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+            if args.until_gone and rec.plant_gone.is_set():
+                _log(args, f"record[{args.robot}]: the plant left the bus")
+                break
+        out = rec.close()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        s.close()
+    c = out["counts"]
+    _log(args, f"record[{args.robot}]: wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in sorted(c.items()))
+         + (f"; dropped undecodable: {out['bad']}" if out["bad"] else ""))
+    return 0
+
+
+def cmd_resim(args) -> int:
+    """``snakevhc resim FILE``: exit 0 if bit for bit, 1 at the first difference, 2 if it cannot run."""
+    from snakevhc.app.record.reader import RecordingError
+    from snakevhc.app.record.resim import resimulate
+    try:
+        rep = resimulate(args.file)
+    except RecordingError as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"ok": rep.ok, "periods": rep.periods, "messages": rep.messages, "wall_s": rep.wall_s,
+                          "difference": rep.difference, "message": rep.message}))
+    else:
+        print(f"{args.file}: {rep.message} ({rep.wall_s:.2f} s wall)")
+    return 0 if rep.ok else EXIT_DIFFERS

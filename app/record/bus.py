@@ -1,0 +1,202 @@
+"""Record a robot on the Zenoh bus: what the bus carries, as a snakevhc MCAP recording.
+
+A peer like the dashboard's observer: it subscribes to the robot's state, cmd, telemetry
+and events, watches the liveliness tokens, and polls the params service (``get``) to
+record the scenario and every change of it. Callbacks only queue the raw payload with
+its arrival time; a writer thread decodes and writes. Log times are the arrival wall
+clock [ns]; messages carry the sender's seq, t, flags and epoch. A message that does not
+decode is counted (``bad``) and skipped.
+"""
+from __future__ import annotations
+
+import collections
+import threading
+import time
+
+import tomli_w
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.app.record import schema
+from snakevhc.app.record.writer import McapRecorder
+
+_NUM = {"type": ["number", "null"]}
+_ARR = {"type": "array", "items": _NUM}
+_HDR = {"seq": {"type": "integer"}, "t": _NUM, "flags": {"type": "integer"}, "epoch": {"type": "integer"}}
+
+
+def _schemas():
+    st = dict(_HDR, flag_names={"type": "array", "items": {"type": "string"}})
+    for f in schema.STATE_FIELDS:
+        st[f] = _ARR if f in ("phi", "phi_dot") else _NUM
+    tel = dict(_HDR)
+    for f in wire.TELEMETRY_FIELDS:
+        tel[f] = _NUM
+    props = {
+        "state": (st, ("seq", "t", "flags", "epoch")),
+        "cmd": (dict(_HDR, state_seq={"type": "integer"}, u=_ARR), None),
+        "telemetry": (tel, tuple(_HDR)),
+        "events": ({"event": {"type": "string"}, "fields": {"type": "object"}}, ("event",)),
+        "params": ({"set": {"type": "object"}, "state_seq": {"type": "integer"}, "t": _NUM}, ("set",)),
+        "scenario": ({"toml": {"type": "string"}}, ("toml",)),
+        "alive": ({"who": {"type": "string"}, "present": {"type": "boolean"}}, None),
+    }
+    titles = {"state": "BusState", "cmd": "BusCommand", "telemetry": "BusTelemetry", "events": "BusEvent",
+              "params": "BusParams", "scenario": "BusScenario", "alive": "Alive"}
+    return {name: ("snakevhc." + titles[name], schema.object_schema("snakevhc." + titles[name], p, required=req))
+            for name, (p, req) in props.items()}
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _state(buf):
+    seq, t, flags, epoch, y, has = wire.decode_state_y(buf)
+    j = len(y) // 2 - 3
+    y = y.tolist()
+    d = {"seq": seq, "t": t, "flags": flags, "epoch": epoch, "flag_names": wire.flag_names(flags),
+         "phi": y[:j], "theta_N": y[j], "x_N": y[j + 1], "y_N": y[j + 2]}
+    if has:
+        d.update(phi_dot=y[j + 3:2 * j + 3], theta_N_dot=y[2 * j + 3], x_N_dot=y[2 * j + 4], y_N_dot=y[2 * j + 5])
+    return d
+
+
+def _cmd(buf):
+    c = wire.decode_cmd(buf)
+    return {"seq": c.seq, "t": c.t, "flags": c.flags, "epoch": c.epoch, "state_seq": c.state_seq, "u": c.u.tolist()}
+
+
+def _tele(buf):
+    m = wire.decode_telemetry(buf)
+    return {"seq": m.seq, "t": m.t, "flags": m.flags, "epoch": m.epoch, **m.values}
+
+
+def _event(buf):
+    d = wire.decode_event(buf)
+    return {"event": d["event"], "fields": {k: v for k, v in d.items() if k not in ("v", "event")}}
+
+
+DECODERS = {"state": _state, "cmd": _cmd, "telemetry": _tele, "events": _event}
+
+
+class BusRecorder:
+    """Records robot ``robot`` seen through a Zenoh ``session`` into ``path`` (see the module docstring)."""
+
+    def __init__(self, session, robot: str, path, params_every: float = 0.5, compression: str = "zstd"):
+        self.session = session
+        self.keys = wire.keys(robot)
+        self.rec = McapRecorder(path, robot=robot, kind=schema.KIND_BUS, compression=compression)
+        for name, (title, js) in _schemas().items():
+            self.rec.channel(name, title, js)
+        self.params_every = float(params_every)
+        self._q = collections.deque()
+        self.bad = collections.Counter()
+        self.alive = {"plant": False, "controller": False}
+        self.seen_plant = False
+        self.plant_gone = threading.Event()
+        self.stop = threading.Event()
+        self.last_state = (0, 0.0)
+        self.n_state = 0
+        self._raw = None
+        self.params_errors = 0
+        self.subs = [session.declare_subscriber(getattr(self.keys, name), self._cb(name))
+                     for name in ("state", "cmd", "telemetry", "events")]
+        self.subs.append(session.liveliness().declare_subscriber(f"snakevhc/{robot}/alive/**", self._on_alive,
+                                                                 history=True))
+        self._writer = threading.Thread(target=self._write_loop, daemon=True, name="snakevhc-bus-recorder")
+        self._poller = threading.Thread(target=self._poll_params, daemon=True, name="snakevhc-bus-params")
+        self._writer.start()
+        self._poller.start()
+
+    def _cb(self, name):
+        q = self._q
+
+        def on_sample(sample):
+            q.append((name, time.time_ns(), sample.payload.to_bytes()))
+        return on_sample
+
+    def _on_alive(self, sample):
+        import zenoh
+        who = str(sample.key_expr).rsplit("/", 1)[-1]
+        present = sample.kind == zenoh.SampleKind.PUT
+        self._q.append(("alive", time.time_ns(), {"who": who, "present": present}))
+        if who in self.alive:
+            self.alive[who] = present
+        if who == "plant":
+            if present:
+                self.seen_plant = True
+            elif self.seen_plant:
+                self.plant_gone.set()
+
+    def _poll_params(self):
+        while not self.stop.is_set():
+            r = request(self.session, self.keys.params, {}, timeout=1.0)
+            if r.get("ok") and isinstance(r.get("scenario"), dict):
+                raw = r["scenario"]
+                if raw != self._raw:
+                    self._q.append(("_scenario", time.time_ns(), raw))
+                    self._raw = raw
+            else:
+                self.params_errors += 1
+            self.stop.wait(self.params_every)
+
+    def _write_one(self, name, ns, payload):
+        if name == "alive":
+            self.rec.message("alive", ns, payload)
+            return
+        if name == "_scenario":
+            old = getattr(self, "_written_raw", None)
+            if old is not None:
+                a, b = _flatten(old), _flatten(payload)
+                changed = {k: b.get(k) for k in set(a) | set(b) if a.get(k) != b.get(k)}
+                seq, t = self.last_state
+                self.rec.message("params", ns, {"set": changed, "state_seq": seq, "t": t})
+            self.rec.message("scenario", ns, {"toml": tomli_w.dumps(payload)})
+            self._written_raw = payload
+            return
+        try:
+            obj = DECODERS[name](payload)
+        except wire.WireError:
+            self.bad[name] += 1
+            return
+        if name == "state":
+            self.last_state = (obj["seq"], obj["t"])
+            self.n_state += 1
+        self.rec.message(name, ns, obj)
+
+    def _drain(self):
+        q = self._q
+        while q:
+            self._write_one(*q.popleft())
+
+    def _write_loop(self):
+        while not self.stop.is_set():
+            if self._q:
+                self._drain()
+            else:
+                time.sleep(0.005)
+
+    def close(self) -> dict:
+        """Stop, write what is queued, finish the file; the message counts and bad-message counts."""
+        self.stop.set()
+        for s in self.subs:
+            try:
+                s.undeclare()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        self._writer.join(5.0)
+        self._poller.join(3.0)
+        self._drain()
+        self.rec.set_meta(bad=dict(self.bad), params_errors=self.params_errors)
+        self.rec.close()
+        return {"counts": dict(self.rec.counts), "bad": dict(self.bad)}
+
+
+__all__ = ["BusRecorder"]

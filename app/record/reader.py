@@ -1,0 +1,85 @@
+"""Open snakevhc recordings: channels and counts, metadata, messages decoded from JSON."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from mcap.reader import make_reader
+
+from snakevhc.app.record import schema
+
+
+class RecordingError(ValueError):
+    """Not a readable snakevhc recording (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Channel:
+    topic: str
+    schema_name: str
+    encoding: str
+    count: int
+
+
+@dataclass(frozen=True)
+class Recording:
+    """What a recording holds: its metadata and channels (by short name: state, cmd, ...)."""
+
+    path: str
+    meta: dict
+    channels: dict
+
+    @property
+    def robot(self) -> str:
+        return self.meta.get("robot", "sim")
+
+    @property
+    def kind(self) -> str:
+        return self.meta.get("kind", "")
+
+    def count(self, name: str) -> int:
+        c = self.channels.get(name)
+        return c.count if c else 0
+
+
+def open_recording(path) -> Recording:
+    """The summary of an MCAP recording written by snakevhc (RecordingError if it is not one)."""
+    try:
+        with open(path, "rb") as f:
+            r = make_reader(f)
+            s = r.get_summary()
+            meta = {}
+            for m in r.iter_metadata():
+                if m.name == schema.METADATA_NAME:
+                    meta = dict(m.metadata)
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except Exception as exc:  # the mcap reader raises several kinds on a damaged file
+        raise RecordingError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+    if s is None or not meta:
+        raise RecordingError(f"{path}: not a finished snakevhc recording (no summary or no snakevhc metadata)")
+    counts = s.statistics.channel_message_counts if s.statistics else {}
+    chans = {}
+    for cid, ch in s.channels.items():
+        sch = s.schemas.get(ch.schema_id)
+        name = ch.topic.rsplit("/", 1)[-1]
+        chans[name] = Channel(ch.topic, sch.name if sch else "", ch.message_encoding, int(counts.get(cid, 0)))
+    return Recording(str(path), meta, chans)
+
+
+def iter_raw(path, topic: str):
+    """(log_time_ns, JSON bytes) of one topic, in log-time order (streams: bounded memory)."""
+    with open(path, "rb") as f:
+        for _sch, _ch, msg in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
+            yield msg.log_time, msg.data
+
+
+def iter_messages(path, name: str, robot: str | None = None):
+    """Decoded messages (dicts) of channel ``name`` (state, cmd, telemetry, events, ...)."""
+    if robot is None:
+        robot = open_recording(path).robot
+    for _ns, data in iter_raw(path, schema.topic(robot, name)):
+        yield json.loads(data)
+
+
+__all__ = ["Recording", "Channel", "RecordingError", "open_recording", "iter_raw", "iter_messages"]

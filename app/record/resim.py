@@ -1,0 +1,187 @@
+"""Re-simulation: replay a recording's events and parameter changes into a fresh simulation.
+
+A recording of a simulated session carries its scenario (``scenario`` channel) and every
+event and accepted parameter change with its period index. ``resimulate`` runs a new
+``Session`` through the same script and compares every message it would write with the
+recorded one, byte for byte (the JSON encoding of a float is exact, so equal bytes mean
+equal float64 values). It stops at the first difference and names it.
+"""
+from __future__ import annotations
+
+import json
+import time
+import tomllib
+from dataclasses import dataclass
+
+from snakevhc.app.record import schema
+from snakevhc.app.record.reader import RecordingError, iter_messages, iter_raw, open_recording
+from snakevhc.app.record.session import Action, Session
+from snakevhc.app.scenario import ScenarioError, from_dict
+
+
+@dataclass
+class ResimReport:
+    """The outcome: ok (bit for bit), periods compared, and the first difference if any."""
+
+    ok: bool
+    periods: int
+    messages: int
+    wall_s: float
+    difference: dict | None = None
+
+    @property
+    def message(self) -> str:
+        if self.ok:
+            return (f"reproduced bit for bit: {self.periods} periods, {self.messages} messages "
+                    f"(state, cmd, telemetry, events, params, scenario)")
+        d = self.difference
+        where = f"{d['channel']} message {d['index']}"
+        if d.get("n") is not None:
+            where += f" (period n = {d['n']}, t = {d.get('t')})"
+        what = d.get("field")
+        vals = f": recorded {d.get('recorded')!r}, re-simulated {d.get('resim')!r}" if what else ""
+        return f"first difference at {where}" + (f", field {what}" if what else "") + vals + \
+            (f" — {d['note']}" if d.get("note") else "")
+
+
+class _Differs(Exception):
+    def __init__(self, info):
+        super().__init__(info)
+        self.info = info
+
+
+def _first_field(a, b, prefix=""):
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            if k not in a or k not in b:
+                return prefix + k, a.get(k), b.get(k)
+            r = _first_field(a[k], b[k], prefix + k + ".")
+            if r:
+                return r
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b)):
+            r = _first_field(x, y, f"{prefix[:-1]}[{i}].")
+            if r:
+                return r
+        if len(a) != len(b):
+            return prefix[:-1] + ".length", len(a), len(b)
+        return None
+    if a != b or type(a) is not type(b):
+        return prefix[:-1], a, b
+    return None
+
+
+class _Comparer:
+    """A recorder that compares what it is given with the recorded messages."""
+
+    def __init__(self, path, robot, record_fields):
+        self.path = path
+        self.robot = robot
+        self.record_fields = tuple(record_fields)
+        self._it = {}
+        self._idx = {}
+        self.messages = 0
+
+    def _next(self, name):
+        it = self._it.get(name)
+        if it is None:
+            it = self._it[name] = iter_raw(self.path, schema.topic(self.robot, name))
+            self._idx[name] = 0
+        return next(it, None)
+
+    def _check(self, name, ns, data):
+        got = self._next(name)
+        i = self._idx[name]
+        self._idx[name] = i + 1
+        if got is None:
+            obj = json.loads(data)
+            raise _Differs(dict(channel=name, index=i, n=obj.get("n"), t=obj.get("t"),
+                                note="the re-simulation has more messages than the recording"))
+        rns, rdata = got
+        if rdata != data or rns != ns:
+            a, b = json.loads(rdata), json.loads(data)
+            f = _first_field(a, b) or ("log_time", rns, ns)
+            raise _Differs(dict(channel=name, index=i, n=a.get("n"), t=a.get("t"), field=f[0], recorded=f[1],
+                                resim=f[2]))
+        self.messages += 1
+
+    def periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop=False):
+        m = len(rec)
+        t = rec[:, self.record_fields.index("t")]
+        chans = (("state", schema.encode_states(n0, k0, t, ys)), ("cmd", schema.encode_cmds(n0, k0, t, us, estop)),
+                 ("telemetry", schema.encode_records(n0, k0, self.record_fields, rec)))
+        for i in range(m):  # period by period, so the first difference is the earliest period's
+            for name, datas in chans:
+                self._check(name, ns0 + T_ns * i, datas[i])
+
+    def message(self, name, ns, obj):
+        self._check(name, ns, schema.encode(obj))
+
+    def leftovers(self):
+        for name in ("state", "cmd", "telemetry", "events", "params", "scenario"):
+            if name not in self._it:
+                self._it[name] = iter_raw(self.path, schema.topic(self.robot, name))
+                self._idx[name] = 0
+            got = next(self._it[name], None)
+            if got is not None:
+                obj = json.loads(got[1])
+                return dict(channel=name, index=self._idx[name], n=obj.get("n"), t=obj.get("t"),
+                            note="the recording has more messages than the re-simulation")
+        return None
+
+    def set_meta(self, **kw):
+        pass
+
+    def close(self):
+        pass
+
+
+def load_script(path):
+    """(initial scenario, [Action], recording) of a simulated recording."""
+    rec = open_recording(path)
+    if rec.kind != schema.KIND_SIMULATION:
+        raise RecordingError(f"{path}: a recording of kind {rec.kind!r} (a robot on the bus) cannot be "
+                             f"re-simulated; only simulated runs carry their whole input")
+    scen = list(iter_messages(path, "scenario", rec.robot))
+    if not scen:
+        raise RecordingError(f"{path}: no scenario message")
+    try:
+        sc = from_dict(tomllib.loads(scen[0]["toml"]))
+    except (ScenarioError, tomllib.TOMLDecodeError) as exc:
+        raise RecordingError(f"{path}: the recorded scenario does not load: {exc}") from None
+    acts = []
+    for m in iter_messages(path, "events", rec.robot) if "events" in rec.channels else ():
+        acts.append((m["seq"], Action(m["n"], "event", m["event"], m.get("fields") or {})))
+    for m in iter_messages(path, "params", rec.robot) if "params" in rec.channels else ():
+        acts.append((m["seq"], Action(m["n"], "params", "set", m["set"])))
+    acts.sort(key=lambda a: a[0])
+    return sc, [a for _, a in acts], rec
+
+
+def resimulate(path) -> ResimReport:
+    """Replay a simulated recording into a fresh simulation and compare it message by message."""
+    sc, script, rec = load_script(path)
+    fields = tuple(f for f in json.loads(next(iter_raw(path, schema.topic(rec.robot, "telemetry")), (0, b"{}"))[1])
+                   if f not in ("n", "k"))
+    from snakevhc.app.runtime.engine import REC_NAMES
+    if set(fields) != set(REC_NAMES):
+        raise RecordingError(f"{path}: telemetry fields {fields} differ from this version's record fields")
+    total = rec.count("telemetry")
+    cmp = _Comparer(path, rec.robot, REC_NAMES)
+    t0 = time.perf_counter()
+    diff = None
+    ses = None
+    try:
+        ses = Session(sc, recorder=cmp)
+        ses.run(total, script)
+        diff = cmp.leftovers()
+    except _Differs as d:
+        diff = d.info
+    except ScenarioError as exc:
+        diff = dict(channel="params/events", index=None, note=f"a recorded change is refused now: {exc}")
+    return ResimReport(ok=diff is None, periods=ses.n if ses else 0, messages=cmp.messages,
+                       wall_s=time.perf_counter() - t0, difference=diff)
+
+
+__all__ = ["resimulate", "ResimReport", "load_script"]
