@@ -74,6 +74,16 @@ def iter_raw(path, topic: str):
             yield msg.log_time, msg.data
 
 
+def iter_all(path):
+    """(topic, log_time_ns, JSON bytes) of every message in file order (one pass, bounded memory).
+
+    snakevhc writes each channel in time order, so per topic this is time order too.
+    """
+    with open(path, "rb") as f:
+        for _sch, ch, msg in make_reader(f).iter_messages(log_time_order=False):
+            yield ch.topic, msg.log_time, msg.data
+
+
 def iter_messages(path, name: str, robot: str | None = None):
     """Decoded messages (dicts) of channel ``name`` (state, cmd, telemetry, events, ...)."""
     if robot is None:
@@ -82,4 +92,4 @@ def iter_messages(path, name: str, robot: str | None = None):
         yield json.loads(data)
 
 
-__all__ = ["Recording", "Channel", "RecordingError", "open_recording", "iter_raw", "iter_messages"]
+__all__ = ["Recording", "Channel", "RecordingError", "open_recording", "iter_raw", "iter_all", "iter_messages"]

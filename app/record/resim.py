@@ -8,13 +8,15 @@ equal float64 values). It stops at the first difference and names it.
 """
 from __future__ import annotations
 
+import collections
 import json
 import time
-import tomllib
 from dataclasses import dataclass
 
+import tomllib
+
 from snakevhc.app.record import schema
-from snakevhc.app.record.reader import RecordingError, iter_messages, iter_raw, open_recording
+from snakevhc.app.record.reader import RecordingError, iter_all, iter_messages, iter_raw, open_recording
 from snakevhc.app.record.session import Action, Session
 from snakevhc.app.scenario import ScenarioError, from_dict
 
@@ -79,16 +81,22 @@ class _Comparer:
         self.path = path
         self.robot = robot
         self.record_fields = tuple(record_fields)
-        self._it = {}
-        self._idx = {}
+        self._all = iter_all(path)
+        self._pending = {}  # topic name -> deque of (ns, data) read ahead of their turn
+        self._idx = collections.Counter()
         self.messages = 0
 
     def _next(self, name):
-        it = self._it.get(name)
-        if it is None:
-            it = self._it[name] = iter_raw(self.path, schema.topic(self.robot, name))
-            self._idx[name] = 0
-        return next(it, None)
+        q = self._pending.get(name)
+        if q:
+            return q.popleft()
+        prefix = schema.topic(self.robot, "")
+        for topic, ns, data in self._all:
+            got = topic[len(prefix):] if topic.startswith(prefix) else topic
+            if got == name:
+                return ns, data
+            self._pending.setdefault(got, collections.deque()).append((ns, data))
+        return None
 
     def _check(self, name, ns, data):
         got = self._next(name)
@@ -120,10 +128,7 @@ class _Comparer:
 
     def leftovers(self):
         for name in ("state", "cmd", "telemetry", "events", "params", "scenario"):
-            if name not in self._it:
-                self._it[name] = iter_raw(self.path, schema.topic(self.robot, name))
-                self._idx[name] = 0
-            got = next(self._it[name], None)
+            got = self._next(name)
             if got is not None:
                 obj = json.loads(got[1])
                 return dict(channel=name, index=self._idx[name], n=obj.get("n"), t=obj.get("t"),

@@ -8,19 +8,26 @@ writing in a child process: the loop only hands over its chunks of arrays.
 """
 from __future__ import annotations
 
+import gc
 import json
+import os
 import pickle
 import queue
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 import numpy as np
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from snakevhc.app.record import schema
 
+# MCAP Message record: opcode, record length, channel id, sequence, log time, publish time, then the data
+_MSG_HDR = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+_MSG_OPCODE = 0x05
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
@@ -43,6 +50,7 @@ class McapRecorder:
         self.meta = {"kind": kind, "robot": robot, "format": str(schema.FORMAT_VERSION)}
         self.meta.update({k: str(v) for k, v in (extra_meta or {}).items()})
         self.closed = False
+        self.bulk = True  # vectorised Message records (see _bulk); False: one add_message per message
 
     def channel(self, name: str, schema_name: str, schema_json: bytes) -> int:
         """Register channel ``name`` (once) and return its id."""
@@ -75,19 +83,78 @@ class McapRecorder:
         self.counts[name] += 1
 
     def write_many(self, name: str, log_ns, datas) -> None:
+        """Messages on one channel; log_ns a list of int ns (non-decreasing), datas a list of bytes."""
         cid = self._default_channel(name)
-        add = self._w.add_message
         s = self._seq[name]
-        for i, (ns, d) in enumerate(zip(log_ns, datas)):
-            add(cid, ns, d, ns, s + i)
+        if not datas:
+            return
+        if not (self.bulk and self._bulk(cid, log_ns, datas, s)):
+            add = self._w.add_message
+            for i, (ns, d) in enumerate(zip(log_ns, datas)):
+                add(cid, ns, d, ns, s + i)
         self._seq[name] = s + len(datas)
         self.counts[name] += len(datas)
+
+    def _bulk(self, cid, log_ns, datas, seq0) -> bool:
+        """Append many Message records to the open chunk at once (what add_message does, vectorised).
+
+        Uses the mcap Writer's chunk builder and statistics; returns False (nothing written) if
+        this mcap version does not have them, and the caller falls back to add_message.
+        """
+        w = self._w
+        cb = getattr(w, "_Writer__chunk_builder", None)
+        st = getattr(w, "_Writer__statistics", None)
+        fin = getattr(w, "_Writer__maybe_finalize_chunk", None)
+        if cb is None or st is None or fin is None or not hasattr(cb, "record_writer"):
+            return False
+        m = len(datas)
+        lens = np.fromiter(map(len, datas), np.int64, m)
+        log = np.asarray(log_ns, dtype=np.int64)
+        hdr = np.empty(m, _MSG_HDR)
+        hdr["op"] = _MSG_OPCODE
+        hdr["len"] = lens + (_MSG_HDR.itemsize - 9)
+        hdr["ch"] = cid
+        hdr["seq"] = (seq0 + np.arange(m)) % (1 << 32)
+        hdr["log"] = log
+        hdr["pub"] = log
+        hb = hdr.tobytes()
+        step = _MSG_HDR.itemsize
+        parts = [b""] * (2 * m)
+        parts[0::2] = [hb[i:i + step] for i in range(0, step * m, step)]
+        parts[1::2] = datas
+        base = cb.record_writer.count
+        offs = base + np.concatenate(([0], np.cumsum(lens + step)[:-1]))
+        cb.record_writer.write(b"".join(parts))
+        idx = cb.message_indices.get(cid)
+        if idx is None:
+            idx = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+        lo, hi = int(log.min()), int(log.max())
+        idx.records.extend(zip(log.tolist(), offs.tolist()))
+        cb.message_start_time = lo if cb.num_messages == 0 else min(cb.message_start_time, lo)
+        cb.message_end_time = max(cb.message_end_time, hi)
+        cb.num_messages += m
+        st.message_start_time = lo if st.message_count == 0 else min(st.message_start_time, lo)
+        st.message_end_time = max(st.message_end_time, hi)
+        st.channel_message_counts[cid] += m
+        st.message_count += m
+        fin()
+        return True
 
     def periods(self, n0: int, ns0: int, T_ns: int, k0: int, rec, ys, us, estop: bool = False) -> None:
         """One state, cmd and telemetry message per period; rec rows carry the record fields."""
         m = len(rec)
         if not m:
             return
+        was = gc.isenabled()
+        gc.disable()  # many short-lived tuples and bytes, no cycles: the collector only costs time here
+        try:
+            self._periods(n0, ns0, T_ns, k0, rec, ys, us, estop)
+        finally:
+            if was:
+                gc.enable()
+
+    def _periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop):
+        m = len(rec)
         it = self.record_fields.index("t")
         t = rec[:, it]
         log = (ns0 + T_ns * np.arange(m, dtype=np.int64)).tolist()
@@ -121,34 +188,58 @@ class McapRecorder:
         self.close()
 
 
+def _slot_dir() -> str:
+    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
+
+
 def _child_main(stdin, stdout) -> int:
-    """The writer process: unpickle (op, args) items from stdin until None, then print the counts."""
+    """The writer process: (op, args) items from stdin until None; acks freed slots and the counts on stdout."""
+    try:
+        os.nice(19)  # the loop that feeds us comes first; we catch up when it waits or ends
+    except OSError:
+        pass
     _op, args, kw = pickle.load(stdin)
     rec = McapRecorder(*args, **kw)
+    maps = {}
     try:
         while True:
             item = pickle.load(stdin)
             if item is None:
                 break
             op, a = item
-            getattr(rec, op)(*a)
+            if op == "periods_slot":
+                slot, fname, nbytes, shapes, rest = a
+                mm = maps.get(fname)
+                if mm is None:
+                    mm = maps[fname] = np.memmap(fname, dtype=np.float64, mode="r", shape=(nbytes // 8,))
+                arrs, off = [], 0
+                for r, c in shapes:
+                    arrs.append(np.asarray(mm[off:off + r * c]).reshape(r, c))
+                    off += r * c
+                n0, ns0, T_ns, k0, estop = rest
+                rec.periods(n0, ns0, T_ns, k0, *arrs, estop)
+                stdout.write(f"F {slot}\n".encode())
+                stdout.flush()
+            else:
+                getattr(rec, op)(*a)
     finally:
         rec.close()
-        stdout.write(json.dumps(rec.counts).encode() + b"\n")
+        stdout.write(b"C " + json.dumps(rec.counts).encode() + b"\n")
         stdout.flush()
     return 0
 
 
 class BackgroundRecorder:
-    """McapRecorder's interface, executed by a child process; the caller only queues arrays.
+    """McapRecorder's interface, executed by a child process; the loop only copies its arrays.
 
-    A feeder thread pickles the queued items into the child's stdin (numpy arrays go through
-    as raw buffers). ``max_chunks`` bounds the queue (memory): when the writer falls that far
-    behind, the loop waits for it (``waited_s`` says how long in total).
+    Per-period arrays go through memory-mapped slots (files in /dev/shm): the loop copies a
+    chunk into a free slot and sends the slot number; the child encodes and writes it and
+    hands the slot back. ``slots`` bounds the memory: when the writer falls that far behind,
+    the loop waits for it (``waited_s`` says how long in total). Other messages are pickled.
     """
 
     def __init__(self, path, robot: str = "sim", kind: str = schema.KIND_SIMULATION, record_fields=(),
-                 compression: str = "zstd", max_chunks: int = 64, extra_meta=None):
+                 compression: str = "zstd", slots: int = 8, extra_meta=None):
         if compression not in COMPRESSION:
             raise ValueError(f"compression must be one of {', '.join(COMPRESSION)}, got {compression!r}")
         kw = dict(robot=robot, kind=kind, record_fields=tuple(record_fields), compression=compression,
@@ -156,77 +247,106 @@ class BackgroundRecorder:
         self.path = str(path)
         self._proc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.record.writer"],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        pickle.dump(("init", (self.path,), kw), self._proc.stdin, protocol=5)
-        self._q: queue.Queue = queue.Queue(maxsize=max_chunks)
-        self._error = None
-        self._feeder = threading.Thread(target=self._feed, daemon=True, name="snakevhc-recorder-feed")
-        self._feeder.start()
+        self._out = self._proc.stdin
+        pickle.dump(("init", (self.path,), kw), self._out, protocol=5)
+        self._out.flush()
+        self._nslots = max(1, int(slots))
+        self._slots = []          # (file name, memmap, bytes)
+        self._free: queue.Queue = queue.Queue()
+        self._counts_line = None
+        self._acks = threading.Thread(target=self._read_acks, daemon=True, name="snakevhc-recorder-acks")
+        self._acks.start()
         self.counts = None
         self.waited_s = 0.0
         self.close_wait_s = 0.0
         self.closed = False
 
-    def _feed(self):
-        out = self._proc.stdin
-        try:
-            while True:
-                item = self._q.get()
-                pickle.dump(item, out, protocol=5)
-                if item is None:
-                    break
-        except (BrokenPipeError, OSError) as exc:
-            self._error = exc
-        finally:
-            try:
-                out.close()
-            except OSError:
-                pass
+    def _read_acks(self):
+        for line in self._proc.stdout:
+            if line.startswith(b"F "):
+                self._free.put(int(line[2:]))
+            elif line.startswith(b"C "):
+                self._counts_line = line[2:]
+        self._free.put(None)  # the child is gone
 
-    def _put(self, op, *a):
-        if self._error is not None or self._proc.poll() is not None:
-            raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()}): {self._error}")
+    def _send(self, item):
+        if self._proc.poll() is not None:
+            raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.returncode})")
         try:
-            self._q.put_nowait((op, a))
-        except queue.Full:
+            pickle.dump(item, self._out, protocol=5)
+            self._out.flush()
+        except (BrokenPipeError, OSError) as exc:
+            raise RuntimeError(f"the recorder of {self.path} stopped: {exc}") from None
+
+    def _slot(self, nbytes):
+        """A free slot of at least nbytes (a new one while fewer than ``slots`` exist), or None."""
+        try:
+            i = self._free.get_nowait()
+        except queue.Empty:
+            if len(self._slots) < self._nslots:
+                fd, fname = tempfile.mkstemp(prefix="snakevhc-rec-", dir=_slot_dir())
+                os.ftruncate(fd, nbytes)
+                os.close(fd)
+                self._slots.append((fname, np.memmap(fname, dtype=np.float64, mode="r+", shape=(nbytes // 8,)),
+                                    nbytes))
+                return len(self._slots) - 1
             t0 = time.perf_counter()
-            while True:
-                if self._error is not None or self._proc.poll() is not None:
-                    raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()})") from None
-                try:
-                    self._q.put((op, a), timeout=0.5)
-                    break
-                except queue.Full:
-                    continue
+            i = self._free.get()
             self.waited_s += time.perf_counter() - t0
+        if i is None:
+            raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()})")
+        if self._slots[i][2] < nbytes:
+            self._free.put(i)
+            return None
+        return i
 
     def periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop=False):
-        self._put("periods", n0, ns0, T_ns, k0, rec, ys, us, estop)
+        arrs = (rec, ys, us)
+        nbytes = 8 * sum(a.size for a in arrs)
+        i = self._slot(nbytes) if nbytes else None
+        if i is None:  # larger than a slot (the robot grew at a reset): pickled
+            self._send(("periods", (n0, ns0, T_ns, k0, rec, ys, us, estop)))
+            return
+        fname, mm, size = self._slots[i]
+        off = 0
+        for a in arrs:
+            mm[off:off + a.size] = a.ravel()
+            off += a.size
+        self._send(("periods_slot", (i, fname, size, [a.shape for a in arrs], (n0, ns0, T_ns, k0, estop))))
 
     def message(self, name, log_ns, obj):
-        self._put("message", name, log_ns, obj)
+        self._send(("message", (name, log_ns, obj)))
 
     def set_meta(self, **kw):
-        self._put("set_meta_dict", kw)
+        self._send(("set_meta_dict", (kw,)))
 
     def close(self, timeout: float | None = None) -> None:
-        """Finish the file (waits for the writer to drain its queue)."""
+        """Finish the file (waits for the writer to write everything queued)."""
         if self.closed:
             return
         self.closed = True
         t0 = time.perf_counter()
-        self._q.put(None)
-        self._feeder.join(timeout)
         try:
-            line = self._proc.stdout.read()
+            pickle.dump(None, self._out, protocol=5)
+            self._out.close()
+        except (BrokenPipeError, OSError):
+            pass
+        try:
             self._proc.wait(timeout)
         except subprocess.TimeoutExpired:
             self._proc.kill()
             raise TimeoutError(f"the recorder of {self.path} did not finish within {timeout} s") from None
         finally:
+            self._acks.join(5.0)
+            for fname, _mm, _n in self._slots:
+                try:
+                    os.unlink(fname)
+                except OSError:
+                    pass
             self.close_wait_s = time.perf_counter() - t0
         if self._proc.returncode != 0:
             raise RuntimeError(f"the recorder of {self.path} failed (exit code {self._proc.returncode})")
-        self.counts = json.loads(line.decode() or "null")
+        self.counts = json.loads((self._counts_line or b"null").decode())
 
     def __enter__(self):
         return self
