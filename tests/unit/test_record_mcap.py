@@ -1,0 +1,124 @@
+"""MCAP recordings of simulated runs: channels, schemas, counts, and values equal to the run's."""
+import json
+
+import numpy as np
+import pytest
+import tomllib
+from mcap.reader import make_reader
+
+from snakevhc.app.record import schema
+from snakevhc.app.record.capture import advance_captured
+from snakevhc.app.record.reader import RecordingError, iter_all, iter_messages, open_recording
+from snakevhc.app.record.session import record_run
+from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
+from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.simulation import Simulation, simulate
+from snakevhc.app.scenario import from_dict, load_scenario
+
+PERIOD_SCHEMAS = {"state": "snakevhc.State", "cmd": "snakevhc.Command", "telemetry": "snakevhc.Record"}
+
+
+def _sc(duration, *extra):
+    return load_scenario("paper-circle", [f"duration={duration}", f"window_start={duration / 2}", *extra])
+
+
+def test_captured_loop_is_the_engine_bit_for_bit():
+    sc = _sc(3.0, "noise.sigma_theta=0.02")
+    a, b = Simulation(sc), Simulation(sc)
+    ra = a.advance(2500)
+    rb, ys, us = advance_captured(b, 2500)
+    assert ra.tobytes() == rb.tobytes() and a.x.tobytes() == b.x.tobytes() and a.cs.tobytes() == b.cs.tobytes()
+    assert ys.shape == (2500, 2 * sc.robot.N + 4) and us.shape == (2500, sc.robot.N - 1)
+    # the torque norm of the record is the norm of the captured applied torques
+    assert np.allclose(np.linalg.norm(us, axis=1), rb[:, REC_NAMES.index("u_norm")], rtol=1e-12, atol=0)
+
+
+def _check_file(path, periods, N):
+    rec = open_recording(path)
+    assert rec.kind == schema.KIND_SIMULATION and rec.robot == "sim" and rec.meta["periods"] == str(periods)
+    for name, title in PERIOD_SCHEMAS.items():
+        ch = rec.channels[name]
+        assert ch.topic == f"/snakevhc/sim/{name}" and ch.encoding == "json" and ch.schema_name == title
+        assert ch.count == periods
+    assert rec.count("scenario") == 1
+    with open(path, "rb") as f:
+        summ = make_reader(f).get_summary()
+    for sch in summ.schemas.values():
+        assert sch.encoding == "jsonschema"
+        js = json.loads(sch.data)
+        assert js["type"] == "object" and set(js["required"]) <= set(js["properties"])
+    first = next(iter_messages(path, "state"))
+    assert len(first["phi"]) == N - 1 and len(first["phi_dot"]) == N - 1 and first["n"] == 0 and first["t"] == 0.0
+    return rec
+
+
+def test_ten_second_run_has_ten_thousand_messages_per_channel_equal_to_the_run(tmp_path):
+    sc = _sc(10.0)
+    path = tmp_path / "run.mcap"
+    res = record_run(sc, path, background=True)
+    _check_file(path, 10_000, sc.robot.N)
+    ref = simulate(sc)
+    assert res.records.tobytes() == ref.records.tobytes() and res.metrics == ref.metrics
+    tele = np.array([[m[f] for f in REC_NAMES] for m in iter_messages(path, "telemetry")])
+    assert tele.tobytes() == ref.records.tobytes()  # JSON floats round-trip exactly
+    ns = [ns for topic, ns, _ in iter_all(path) if topic.endswith("/telemetry")]
+    assert ns == [k * 1_000_000 for k in range(10_000)]  # log time = period index * 1 ms
+    toml = next(iter_messages(path, "scenario"))["toml"]
+    assert from_dict(tomllib.loads(toml)) == sc  # the recording carries its scenario
+
+
+def test_vectorised_records_equal_one_add_message_per_message(tmp_path):
+    sc = _sc(2.0)
+    sim = Simulation(sc)
+    rec, ys, us = advance_captured(sim, 2000)
+    files = []
+    for bulk in (True, False):
+        w = McapRecorder(tmp_path / f"{bulk}.mcap", record_fields=REC_NAMES)
+        w.bulk = bulk
+        w.periods(0, 0, 1_000_000, 0, rec[:700], ys[:700], us[:700])
+        w.message("events", 700_000_000, {"n": 700, "k": 700, "t": 0.7, "seq": 0, "event": "estop", "fields": {}})
+        w.periods(700, 700_000_000, 1_000_000, 700, rec[700:], ys[700:], us[700:], True)
+        w.close()
+        files.append(tmp_path / f"{bulk}.mcap")
+    a, b = (list(iter_all(f)) for f in files)
+    assert len(a) == 3 * 2000 + 1 and a == b
+    seqs = []
+    for f in files:
+        with open(f, "rb") as fh:
+            seqs.append([(c.topic, m.sequence, m.log_time) for _, c, m in make_reader(fh).iter_messages()])
+    assert seqs[0] == seqs[1]
+    cmds = list(iter_messages(files[0], "cmd"))
+    assert not cmds[699]["estop"] and cmds[700]["estop"]
+
+
+def test_background_and_in_process_writers_write_the_same_messages(tmp_path):
+    sc = _sc(1.5)
+    out = []
+    for cls in (McapRecorder, BackgroundRecorder):
+        sim = Simulation(sc)
+        w = cls(tmp_path / f"{cls.__name__}.mcap", record_fields=REC_NAMES)
+        for i in range(3):
+            r, y, u = advance_captured(sim, 500)
+            w.periods(500 * i, 500_000_000 * i, 1_000_000, 500 * i, r, y, u)
+        w.close()
+        out.append(list(iter_all(tmp_path / f"{cls.__name__}.mcap")))
+    assert out[0] == out[1] and len(out[0]) == 4500
+
+
+def test_not_a_recording_is_a_clear_error(tmp_path):
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"not an mcap file")
+    with pytest.raises(RecordingError, match="not a readable MCAP"):
+        open_recording(bad)
+    with pytest.raises(RecordingError, match="no such file"):
+        open_recording(tmp_path / "missing.mcap")
+
+
+@pytest.mark.slow
+def test_600_s_run_has_600000_periods_per_channel(tmp_path):
+    sc = load_scenario("paper-circle")
+    path = tmp_path / "run600.mcap"
+    res = record_run(sc, path)
+    assert res.ok
+    rec = _check_file(path, 600_000, sc.robot.N)
+    assert {k: rec.count(k) for k in PERIOD_SCHEMAS} == dict.fromkeys(PERIOD_SCHEMAS, 600_000)
