@@ -63,7 +63,9 @@ def cmd_record(args) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             old[sig] = signal.signal(sig, lambda *_: stop.set())
     try:
-        rec = BusRecorder(s, args.robot, args.out, params_every=args.params_every, compression=args.compression)
+        rec = BusRecorder(s, args.robot, args.out, params_every=args.params_every, compression=args.compression,
+                          on_change=lambda ch: _log(args, f"record[{args.robot}]: params changed: "
+                                                          + ", ".join(sorted(ch))))
         _log(args, f"record[{args.robot}]: recording to {args.out}")
         t_end = None if args.duration is None else time.monotonic() + args.duration
         while not stop.wait(0.05):

@@ -89,8 +89,10 @@ DECODERS = {"state": _state, "cmd": _cmd, "telemetry": _tele, "events": _event}
 class BusRecorder:
     """Records robot ``robot`` seen through a Zenoh ``session`` into ``path`` (see the module docstring)."""
 
-    def __init__(self, session, robot: str, path, params_every: float = 0.5, compression: str = "zstd"):
+    def __init__(self, session, robot: str, path, params_every: float = 0.5, compression: str = "zstd",
+                 on_change=None):
         self.session = session
+        self.on_change = on_change  # called with the dict of changed dotted keys (writer thread)
         self.keys = wire.keys(robot)
         self.rec = McapRecorder(path, robot=robot, kind=schema.KIND_BUS, compression=compression)
         for name, (title, js) in _schemas().items():
@@ -158,6 +160,8 @@ class BusRecorder:
                 changed = {k: b.get(k) for k in set(a) | set(b) if a.get(k) != b.get(k)}
                 seq, t = self.last_state
                 self.rec.message("params", ns, {"set": changed, "state_seq": seq, "t": t})
+                if self.on_change is not None:
+                    self.on_change(changed)
             self.rec.message("scenario", ns, {"toml": tomli_w.dumps(payload)})
             self._written_raw = payload
             return

@@ -1,0 +1,102 @@
+"""`snakevhc record` attached to a real lockstep plant + controller pair over Zenoh on loopback."""
+import contextlib
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from support.procs import ProcessGroup, free_port
+
+from snakevhc.app.cli.main import main
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.app.link.zenoh.session import open_session
+from snakevhc.app.record import schema
+from snakevhc.app.record.capture import advance_captured
+from snakevhc.app.record.reader import iter_messages, open_recording
+from snakevhc.app.runtime.simulation import Simulation
+from snakevhc.app.scenario import load_scenario
+
+SET = ["--set", "noise.sigma_theta=0.01"]
+PERIODS = 2000
+
+
+@contextlib.contextmanager
+def group(tmp_path):
+    g = ProcessGroup(tmp_path, tail=3000)
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+def _wait_line(p, text, timeout):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if text in p.logfile.read_text():
+            return
+        if p.poll() is not None:
+            pytest.fail(f"{p.name} exited ({p.returncode}) before printing {text!r}")
+        time.sleep(0.05)
+    pytest.fail(f"{p.name} did not print {text!r} within {timeout} s")
+
+
+def _wait(p, timeout):
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{p.name} did not finish within {timeout} s")
+
+
+def test_record_attaches_to_a_robot_and_keeps_what_the_bus_carries(tmp_path, capsys):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "robot.mcap"
+    with group(tmp_path) as g:
+        # a router in the middle, so controller and recorder stay connected after the plant's run ends
+        router = g.spawn("router", "router", "--listen", ep)
+        _wait_line(router, "listening", 60)
+        plant = g.spawn("plant", "plant", "paper-circle", *SET, "--robot", "r1", "--lockstep",
+                        "--duration", str(PERIODS / 1000), "--connect", ep)
+        rec = g.spawn("record", "record", "--robot", "r1", "--connect", ep, "-o", str(out),
+                      "--duration", "300", "--params-every", "0.2")
+        _wait_line(rec, "recording to", 60)
+        time.sleep(1.0)  # the recorder's subscriptions reach the plant's router
+        g.spawn("controller", "controller", "paper-circle", *SET, "--robot", "r1", "--connect", ep)
+        assert _wait(plant, 120) == 0
+        # a live gain change through the controller's params service lands in the recording
+        with contextlib.closing(open_session("peer", listen=[], connect=[ep])) as zs:
+            reply = request(zs, "snakevhc/r1/params", {"set": {"gains.K_tran": 0.9}}, timeout=10)
+        assert reply["ok"], reply
+        _wait_line(rec, "params changed: gains.K_tran", 60)
+        rec.send_signal(signal.SIGTERM)
+        assert _wait(rec, 60) == 0
+    r = open_recording(out)
+    assert r.kind == schema.KIND_BUS and r.robot == "r1"
+    for name in ("state", "cmd", "telemetry", "scenario", "alive"):
+        assert r.channels[name].topic == f"/snakevhc/r1/{name}" and r.count(name) > 0, name
+    states = list(iter_messages(out, "state"))
+    seqs = sorted({m["seq"] for m in states})
+    # every state of the run reached the recorder (lockstep re-sends may add duplicates)
+    assert seqs == list(range(1, PERIODS + 1)), (len(seqs), seqs[:3], seqs[-3:])
+    # and each is bit for bit the measurement of the same period in process
+    sc = load_scenario("paper-circle", ["noise.sigma_theta=0.01"])
+    _, ys, _ = advance_captured(Simulation(sc), PERIODS)
+    N = sc.robot.N
+    by_seq = {m["seq"]: m for m in states}
+    got = np.array([by_seq[s]["phi"] + [by_seq[s]["theta_N"], by_seq[s]["x_N"], by_seq[s]["y_N"]] +
+                    by_seq[s]["phi_dot"] + [by_seq[s]["theta_N_dot"], by_seq[s]["x_N_dot"], by_seq[s]["y_N_dot"]]
+                    for s in seqs])
+    assert got.shape == (PERIODS, 2 * N + 4) and got.tobytes() == ys.tobytes()
+    assert [by_seq[s]["t"] for s in (1, 2, PERIODS)] == [0.0, 0.001, (PERIODS - 1) * 0.001]
+    cmds = list(iter_messages(out, "cmd"))
+    assert {c["state_seq"] for c in cmds} >= set(range(1, PERIODS + 1))  # every state answered
+    tele = list(iter_messages(out, "telemetry"))
+    assert set(wire.TELEMETRY_FIELDS) <= set(tele[-1]) and tele[-1]["seq"] > tele[0]["seq"]
+    scen = list(iter_messages(out, "scenario"))
+    assert "sigma_theta = 0.01" in scen[0]["toml"] and "K_tran = 0.9" in scen[-1]["toml"]
+    params = list(iter_messages(out, "params"))
+    assert params[-1]["set"] == {"gains.K_tran": 0.9}
+    # a recording of a robot cannot be re-simulated: said plainly, exit 2
+    assert main(["resim", str(out)]) == 2
+    assert "cannot be re-simulated" in capsys.readouterr().err
