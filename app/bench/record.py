@@ -4,8 +4,8 @@ Measured side by side in one run on the paper circle (N = 10, 1 kHz): the headle
 (``simulate``), the same run recorded with the writer in a background process (the loop's
 wall time until its last period, the wait for the writer to finish the file, the total),
 and with the writer in the loop's own process (the honest cost of writing 1 kHz JSON in
-Python). Also the file size and messages per channel, and the 600 s size (measured in a
-full run, extrapolated from the shorter run with --quick).
+Python). Also the file size and messages per channel, the 600 s size (measured in a full
+run, extrapolated from the shorter run with --quick), and the wall time of a 60 s shadow run.
 """
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ import time
 
 from snakevhc.app.record.reader import open_recording
 from snakevhc.app.record.session import record_run
-from snakevhc.app.runtime.simulation import simulate
+from snakevhc.app.record.shadow import shadow_run
+from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
 
 
@@ -73,6 +74,14 @@ def bench_record(quick: bool = False) -> dict:
         out["messages_600s"] = {k: c.count for k, c in open_recording(path).channels.items()}
     os.remove(path)
     os.rmdir(tmp)
+    # the shadow run: 60 s of robot time ahead of a live run (at t = 20 s) with a proposed gain change
+    live = Simulation(_scenario(600.0))
+    live.advance(20_000)
+    shadow_run(live, {"gains.K_tran": 1.0}, 1.0)
+    t0 = time.perf_counter()
+    pred = shadow_run(live, {"gains.K_tran": 1.0}, 60.0)
+    out["shadow_60s_wall_s"] = time.perf_counter() - t0
+    out["shadow_ok"] = pred.ok
     out["load_avg_1min"] = os.getloadavg()[0]
     return out
 
@@ -94,4 +103,7 @@ def bench_main(args) -> dict:
         how = "measured" if r["size_600s_measured"] else "extrapolated"
         extra = f", written in {r['record_600s_total_s']:.1f} s" if r.get("record_600s_total_s") else ""
         print(f"  600 s recording: {r['size_600s_mb']:.0f} MB ({how}{extra})")
+        sw = r["shadow_60s_wall_s"]
+        print(f"shadow run, 60 s of robot time from t = 20 s, K_tran 0.6 -> 1.0: {sw:.3f} s wall "
+              f"({60.0 / sw:.0f}x real time)")
     return r

@@ -122,3 +122,15 @@ def test_600_s_run_has_600000_periods_per_channel(tmp_path):
     assert res.ok
     rec = _check_file(path, 600_000, sc.robot.N)
     assert {k: rec.count(k) for k in PERIOD_SCHEMAS} == dict.fromkeys(PERIOD_SCHEMAS, 600_000)
+
+
+def test_run_out_mcap_records_and_resim_reproduces_it(tmp_path, capsys):
+    from snakevhc.app.cli.main import main
+    path = tmp_path / "run.mcap"
+    assert main(["run", "paper-circle", "--set", "duration=2", "--set", "window_start=1", "--json",
+                 "--out", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "ok" and open_recording(path).count("telemetry") == 2000
+    assert main(["resim", str(path), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["ok"] and rep["periods"] == 2000 and rep["difference"] is None
