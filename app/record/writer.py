@@ -194,10 +194,6 @@ def _slot_dir() -> str:
 
 def _child_main(stdin, stdout) -> int:
     """The writer process: (op, args) items from stdin until None; acks freed slots and the counts on stdout."""
-    try:
-        os.nice(19)  # the loop that feeds us comes first; we catch up when it waits or ends
-    except OSError:
-        pass
     _op, args, kw = pickle.load(stdin)
     rec = McapRecorder(*args, **kw)
     maps = {}
@@ -245,8 +241,9 @@ class BackgroundRecorder:
         kw = dict(robot=robot, kind=kind, record_fields=tuple(record_fields), compression=compression,
                   extra_meta=extra_meta)
         self.path = str(path)
-        self._proc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.record.writer"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        # lowest priority from the first instruction on (imports included): the loop comes first
+        boot = "import os, runpy; os.nice(19); runpy.run_module('snakevhc.app.record.writer', run_name='__main__')"
+        self._proc = subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self._out = self._proc.stdin
         pickle.dump(("init", (self.path,), kw), self._out, protocol=5)
         self._out.flush()
