@@ -4,7 +4,9 @@ Measured side by side in one run on the paper circle (N = 10, 1 kHz): the headle
 (``simulate``), the same run recorded with the writer in a background process (the loop's
 wall time until its last period, the wait for the writer to finish the file, the total),
 and with the writer in the loop's own process (the honest cost of writing 1 kHz JSON in
-Python). Also the file size and messages per channel, the 600 s size (measured in a full
+Python). Wall times on a loaded machine mostly measure the load: the CPU time of the loop's
+process (the writer's process not counted) is the cost the recording adds to the loop
+itself. Also the file size and messages per channel, the 600 s size (measured in a full
 run, extrapolated from the shorter run with --quick), and the wall time of a 60 s shadow run.
 """
 from __future__ import annotations
@@ -34,14 +36,16 @@ def bench_record(quick: bool = False) -> dict:
     tmp = tempfile.mkdtemp(prefix="snakevhc-bench-record-")
     path = os.path.join(tmp, "run.mcap")
     record_run(_scenario(1.0), path, background=False)  # the capturing kernel loaded
-    base, loop, total, inproc = [], [], [], []
+    base, loop, total, inproc, base_cpu, loop_cpu = [], [], [], [], [], []
     for _ in range(reps):  # interleaved, so machine load hits both alike
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         simulate(sc)
         base.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        base_cpu.append(time.process_time() - c0)
+        t0, c0 = time.perf_counter(), time.process_time()
         res = record_run(sc, path, background=True)
         total.append(time.perf_counter() - t0)
+        loop_cpu.append(time.process_time() - c0)  # this process only: the loop's own work, not the writer's
         loop.append(res.wall_s)
     t0 = time.perf_counter()
     record_run(sc, path, background=False)
@@ -54,10 +58,13 @@ def bench_record(quick: bool = False) -> dict:
         "recorded_loop_s": statistics.median(loop),
         "recorded_total_s": statistics.median(total),
         "inprocess_total_s": inproc[0],
+        "headless_cpu_s": statistics.median(base_cpu),
+        "recorded_loop_cpu_s": statistics.median(loop_cpu),
         "messages": {k: c.count for k, c in rec.channels.items()},
         "size_mb": size / 1e6,
     }
     out["loop_slowdown"] = out["recorded_loop_s"] / out["headless_s"] - 1.0
+    out["loop_cpu_overhead"] = out["recorded_loop_cpu_s"] / out["headless_cpu_s"] - 1.0
     out["total_ratio"] = out["recorded_total_s"] / out["headless_s"]
     out["inprocess_ratio"] = out["inprocess_total_s"] / out["headless_s"]
     out["writer_us_per_period"] = 1e6 * (out["inprocess_total_s"] - out["headless_s"]) / sc.n_periods
@@ -95,6 +102,9 @@ def bench_main(args) -> dict:
         print(f"  headless loop                      {r['headless_s']:.3f} s")
         print(f"  recorded, background writer: loop  {r['recorded_loop_s']:.3f} s "
               f"({100 * r['loop_slowdown']:+.1f}% vs headless)")
+        print(f"  CPU time of the loop's process     {r['headless_cpu_s']:.3f} s headless, "
+              f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%; the writer's "
+              f"process not counted)")
         print(f"  recorded, background writer: file  {r['recorded_total_s']:.3f} s total "
               f"({r['total_ratio']:.1f}x headless)")
         print(f"  recorded, writer in the loop       {r['inprocess_total_s']:.3f} s "
