@@ -9,11 +9,11 @@ and for naming a pinned run by what differs.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 
 import msgspec
 import numpy as np
+import tomllib
 
 from snakevhc.app.record import schema
 from snakevhc.app.record.reader import iter_all, open_recording
@@ -73,7 +73,7 @@ def current_value(sc: Scenario, key: str):
     if isinstance(obj, (int, float, str, bool)):
         return obj
     if hasattr(obj, "kind"):
-        return str(getattr(obj, "kind"))
+        return str(obj.kind)
     return None
 
 
