@@ -14,6 +14,7 @@ PLUGIN_COMMANDS = {
     "serve": "snakevhc.app.cli.serve",
     "record": "snakevhc.app.cli.record",
     "resim": "snakevhc.app.cli.record",
+    "replay": "snakevhc.app.cli.record",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {

@@ -29,6 +29,17 @@ def add_parser(subparsers) -> None:
     zsession.add_session_args(r, role="client")
     r.set_defaults(func=cmd_record)
 
+    p = subparsers.add_parser("replay", help="replay a recording on the Zenoh bus as the robot (attach the dashboard "
+                                             "with `snakevhc serve --no-sim --robot ID`)")
+    p.add_argument("file", metavar="FILE.mcap")
+    p.add_argument("--robot", default=None, help="robot id to publish as (default: the recording's)")
+    p.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
+    p.add_argument("--publish-hz", type=float, default=60.0, help="state messages per second at most (default 60)")
+    p.add_argument("--paused", action="store_true", help="start paused: a resume event starts the replay")
+    p.add_argument("--quiet", action="store_true")
+    zsession.add_session_args(p, role="plant")
+    p.set_defaults(func=cmd_replay)
+
     s = subparsers.add_parser("resim", help="re-simulate a recorded run: replay its events and parameter changes "
                                             "and check it reproduces the recording bit for bit")
     s.add_argument("file", metavar="FILE.mcap")
@@ -82,6 +93,40 @@ def cmd_record(args) -> int:
     c = out["counts"]
     _log(args, f"record[{args.robot}]: wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in sorted(c.items()))
          + (f"; dropped undecodable: {out['bad']}" if out["bad"] else ""))
+    return 0
+
+
+def cmd_replay(args) -> int:
+    """``snakevhc replay FILE``: publish a recording as the robot, paced at --speed."""
+    from snakevhc.app.record.reader import RecordingError
+    from snakevhc.app.record.replay import ReplayNode
+    try:
+        s = zsession.session_from_args(args)
+    except zsession.SessionError as exc:
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        node = ReplayNode(s, args.file, robot=args.robot, speed=args.speed, publish_hz=args.publish_hz,
+                          quiet=args.quiet)
+    except (RecordingError, ValueError) as exc:
+        s.close()
+        print(f"snakevhc: error: {exc}", file=sys.stderr)
+        return 2
+    if args.paused:
+        node.paused.set()
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: node.stop.set())
+    try:
+        _log(args, f"replay[{node.robot}]: replaying {args.file} at {args.speed:g}x")
+        sent = node.run()
+        _log(args, f"replay[{node.robot}]: done: " + ", ".join(f"{k} {v}" for k, v in sent.items()))
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        node.close()
+        s.close()
     return 0
 
 

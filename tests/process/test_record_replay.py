@@ -1,0 +1,67 @@
+"""`snakevhc replay` publishes a recording on Zenoh as the robot: states, telemetry, params, epochs."""
+import contextlib
+import json
+import subprocess
+import threading
+import time
+
+import pytest
+from support.procs import ProcessGroup, free_port
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.app.link.zenoh.session import open_session
+from snakevhc.app.record.reader import iter_messages
+from snakevhc.app.record.replay import state_y
+from snakevhc.app.record.session import Action, Session
+from snakevhc.app.record.writer import McapRecorder
+from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.scenario import load_scenario
+
+
+def test_replay_on_the_bus_carries_the_recorded_states_and_telemetry(tmp_path):
+    path = tmp_path / "s.mcap"
+    ses = Session(load_scenario("paper-circle", ["duration=600"]), McapRecorder(path, record_fields=REC_NAMES))
+    ses.run(2000, [Action(1000, "event", "estop"), Action(1500, "event", "reset")])
+    ses.close()
+    ys = {m["n"] + 1: state_y(m)[0] for m in iter_messages(path, "state")}
+    tele = {m["n"] + 1: m for m in iter_messages(path, "telemetry")}
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    got_s, got_t, lock = [], [], threading.Lock()
+    g = ProcessGroup(tmp_path)
+    try:
+        rp = g.spawn("replay", "replay", str(path), "--robot", "rp", "--speed", "2", "--paused", "--listen", ep)
+        with contextlib.closing(open_session("peer", listen=[], connect=[ep])) as zs:
+            k = wire.keys("rp")
+            subs = [zs.declare_subscriber(k.state, lambda s: got_s.append(wire.decode_state(s.payload.to_bytes()))),
+                    zs.declare_subscriber(k.telemetry,
+                                          lambda s: got_t.append(wire.decode_telemetry(s.payload.to_bytes())))]
+            reply = {"ok": False}
+            t_end = time.monotonic() + 60
+            while not reply.get("ok") and time.monotonic() < t_end:
+                reply = request(zs, k.params, {}, timeout=2.0)
+            assert reply["ok"] and reply["scenario"]["name"] == "paper-circle"
+            refused = request(zs, k.params, {"set": {"gains.K_P": 1.0}}, timeout=5.0)
+            assert not refused["ok"] and "cannot change" in refused["error"]
+            zs.put(k.events, wire.encode_event("resume"))
+            try:
+                assert rp.wait(120) == 0
+            except subprocess.TimeoutExpired:
+                pytest.fail("the replay did not finish")
+            time.sleep(0.5)
+            for s in subs:
+                s.undeclare()
+    finally:
+        g.close()
+    with lock:
+        states, tels = list(got_s), list(got_t)
+    assert states and tels
+    for st in states:  # every state on the wire is the recorded measurement, bit for bit
+        y, _ = wire.measurement_from_state(st)
+        assert json.dumps(y.tolist()) == json.dumps(ys[st.seq])
+        assert bool(st.flags & wire.ESTOP) == (1001 <= st.seq <= 1500)
+    assert any(1001 <= st.seq <= 1500 for st in states)
+    for tm in tels:
+        assert tm.seq % 10 == 1 and tm.values["h"] == tele[tm.seq]["h"] and tm.t == tele[tm.seq]["t"]
+    assert len({tm.epoch for tm in tels if tm.seq > 1500}) == 1 and {tm.epoch for tm in tels if tm.seq <= 1500} \
+        .isdisjoint({tm.epoch for tm in tels if tm.seq > 1500})  # the reset started a new run
