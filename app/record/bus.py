@@ -20,8 +20,9 @@ from snakevhc.app.link.params import request
 from snakevhc.app.record import schema
 from snakevhc.app.record.writer import McapRecorder
 
-_NUM = {"type": ["number", "null"]}
-_ARR = {"type": "array", "items": _NUM}
+_NUM = schema.NUM
+_ARR = schema.ARR
+FREE = schema.FREE
 _HDR = {"seq": {"type": "integer"}, "t": _NUM, "flags": {"type": "integer"}, "epoch": {"type": "integer"}}
 
 
@@ -36,8 +37,8 @@ def _schemas():
         "state": (st, ("seq", "t", "flags", "epoch")),
         "cmd": (dict(_HDR, state_seq={"type": "integer"}, u=_ARR), None),
         "telemetry": (tel, tuple(_HDR)),
-        "events": ({"event": {"type": "string"}, "fields": {"type": "object"}}, ("event",)),
-        "params": ({"set": {"type": "object"}, "state_seq": {"type": "integer"}, "t": _NUM}, ("set",)),
+        "events": ({"event": {"type": "string"}, "fields": FREE}, ("event",)),
+        "params": ({"set": FREE, "state_seq": {"type": "integer"}, "t": _NUM}, ("set",)),
         "scenario": ({"toml": {"type": "string"}}, ("toml",)),
         "alive": ({"who": {"type": "string"}, "present": {"type": "boolean"}}, None),
     }

@@ -44,9 +44,13 @@ def encode(obj) -> bytes:
 
 # ---- JSON schemas -----------------------------------------------------------------------------
 
-_NUM = {"type": ["number", "null"]}
+_NUM = {"type": "number"}  # non-finite values are written as null
 _INT = {"type": "integer"}
 _ARR = {"type": "array", "items": _NUM}
+# A table of any keys. Foxglove and Lichtblick parse JSON schemas into message definitions and
+# accept only single-type properties (boolean, string, number, integer, array of those or of
+# objects, object with properties): no type lists, no property-less objects.
+FREE = {"type": "object", "properties": {}, "additionalProperties": True}
 
 
 def object_schema(title: str, props: dict, required=None) -> bytes:
@@ -55,6 +59,7 @@ def object_schema(title: str, props: dict, required=None) -> bytes:
                        "required": list(required if required is not None else props)}).encode()
 
 
+NUM, ARR = _NUM, _ARR
 _IDX = {"n": {**_INT, "description": "period index since the recording started"},
         "k": {**_INT, "description": "robot period index (0 after a reset)"},
         "t": {**_NUM, "description": "robot time [s]"}}
@@ -86,12 +91,12 @@ def record_schema(fields) -> bytes:
 
 def event_schema() -> bytes:
     return object_schema("snakevhc.Event", {**_IDX, "seq": _INT, "event": {"type": "string"},
-                                   "fields": {"type": "object"}}, required=("seq", "event"))
+                                   "fields": FREE}, required=("seq", "event"))
 
 
 def params_schema() -> bytes:
-    return object_schema("snakevhc.Params", {**_IDX, "seq": _INT, "set": {"type": "object"},
-                                    "scenario": {"type": "object"}}, required=("seq", "set"))
+    return object_schema("snakevhc.Params", {**_IDX, "seq": _INT, "set": FREE,
+                                    "scenario": FREE}, required=("seq", "set"))
 
 
 def scenario_schema() -> bytes:

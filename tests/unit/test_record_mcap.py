@@ -134,3 +134,28 @@ def test_run_out_mcap_records_and_resim_reproduces_it(tmp_path, capsys):
     assert main(["resim", str(path), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["ok"] and rep["periods"] == 2000 and rep["difference"] is None
+
+
+def _viewer_can_parse(sch: dict, where: str) -> None:
+    """The JSON-schema subset Foxglove / Lichtblick turn into message definitions (their
+    mcap-support parseJsonSchema): an object with properties, each of one type among boolean,
+    string, number, integer, object (recursively) and array of those."""
+    assert sch.get("type") == "object" and isinstance(sch.get("properties"), dict), where
+    for name, f in sch["properties"].items():
+        t = f.get("type")
+        assert isinstance(t, str) and t in ("boolean", "string", "number", "integer", "object", "array"), (where, name)
+        if t == "object":
+            _viewer_can_parse(f, f"{where}.{name}")
+        if t == "array":
+            it = f["items"].get("type")
+            assert it in ("boolean", "string", "number", "integer", "object"), (where, name)
+            if it == "object":
+                _viewer_can_parse(f["items"], f"{where}.{name}[]")
+
+
+def test_every_schema_is_one_foxglove_and_lichtblick_parse():
+    from snakevhc.app.record.bus import _schemas
+    sims = [schema.state_schema(), schema.cmd_schema(), schema.record_schema(REC_NAMES), schema.event_schema(),
+            schema.params_schema(), schema.scenario_schema()]
+    for i, js in enumerate(sims + [js for _, js in _schemas().values()]):
+        _viewer_can_parse(json.loads(js), f"schema {i}")
