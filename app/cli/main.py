@@ -17,6 +17,9 @@ PLUGIN_COMMANDS = {
     "serve": "snakevhc.app.cli.serve",
     "warmup": "snakevhc.app.cli.warmup",
     "sweep": "snakevhc.app.cli.sweep",
+    "record": "snakevhc.app.cli.record",
+    "resim": "snakevhc.app.cli.record",
+    "replay": "snakevhc.app.cli.record",
 }
 # `snakevhc bench TARGET`: target -> module with bench_main(args) -> dict
 BENCH_TARGETS = {
@@ -25,6 +28,7 @@ BENCH_TARGETS = {
     "dashboard": "snakevhc.app.bench.dashboard",
     "paths": "snakevhc.app.bench.paths",
     "sweep": "snakevhc.app.bench.sweep",
+    "record": "snakevhc.app.bench.record",
 }
 # bench target -> (module it needs, how to get it)
 BENCH_NEEDS = {"dashboard": ("playwright", "pip install 'snakevhc[bench]' and Debian's chromium "

@@ -110,12 +110,17 @@ class RecordWriter:
 def cmd_run(args) -> int:
     """``snakevhc run SCENARIO``."""
     sc = load_scenario(args.scenario, args.overrides)
-    writer = RecordWriter(args.out, args.every) if args.out else None
-    if not args.out and (isinstance(args.every, bool) or args.every < 1):
+    if isinstance(args.every, bool) or args.every < 1:
         raise ScenarioError(f"--every must be an integer >= 1, got {args.every!r}")
+    mcap = bool(args.out) and args.out.endswith(".mcap")
+    writer = RecordWriter(args.out, args.every) if args.out and not mcap else None
     bar = ProgressBar(sc.name)
     try:
-        res = simulate(sc, progress=bar, keep_every=None, on_chunk=writer)
+        if mcap:  # every period, events and scenario, at full rate: app.record
+            from snakevhc.app.record.session import record_run
+            res = record_run(sc, args.out, progress=bar)
+        else:
+            res = simulate(sc, progress=bar, keep_every=None, on_chunk=writer)
     finally:
         bar.close()
     if writer:

@@ -121,9 +121,9 @@ def robot_id(text: str) -> str:
 
 
 def out_file(text: str) -> str:
-    """An output file FILE.npz or FILE.csv whose folder exists and is writable (checked before a run)."""
-    if not text.endswith((".npz", ".csv")):
-        raise argparse.ArgumentTypeError(f"must end in .npz or .csv, got {text!r}")
+    """An output file FILE.npz, FILE.csv or FILE.mcap whose folder exists and is writable (checked before a run)."""
+    if not text.endswith((".npz", ".csv", ".mcap")):
+        raise argparse.ArgumentTypeError(f"must end in .npz, .csv or .mcap, got {text!r}")
     check_writable(text)
     return text
 
