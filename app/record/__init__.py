@@ -1,8 +1,8 @@
 """Full-rate recordings (MCAP with JSON-schema channels), the scripted session, re-simulation.
 
 ``schema`` names the channels and encodes their messages, ``writer`` writes MCAP files (in
-process or in a background process), ``capture`` runs the compiled loop keeping every
-period's measurement and applied torques, ``session`` drives a simulation through a script
+process or in a background process; the measurement and applied torques of every period come
+from ``Simulation.advance_captured``), ``session`` drives a simulation through a script
 of events and parameter changes and records everything, ``resim`` replays a recording into a
 fresh simulation, ``bus`` records a robot on the Zenoh bus, ``reader`` opens recordings.
 """

@@ -169,11 +169,11 @@ def resimulate(path) -> ResimReport:
     sc, script, rec = load_script(path)
     fields = tuple(f for f in json.loads(next(iter_raw(path, schema.topic(rec.robot, "telemetry")), (0, b"{}"))[1])
                    if f not in ("n", "k"))
-    from snakevhc.app.runtime.engine import REC_NAMES
-    if set(fields) != set(REC_NAMES):
+    from snakevhc.app.runtime.fields import RECORD_FIELDS
+    if set(fields) != set(RECORD_FIELDS):
         raise RecordingError(f"{path}: telemetry fields {fields} differ from this version's record fields")
     total = rec.count("telemetry")
-    cmp = _Comparer(path, rec.robot, REC_NAMES)
+    cmp = _Comparer(path, rec.robot, RECORD_FIELDS)
     t0 = time.perf_counter()
     diff = None
     ses = None

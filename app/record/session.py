@@ -3,7 +3,7 @@
 ``Session`` is the loop a tuner runs (the dashboard's local loop can drive one too):
 ``advance(n)`` runs n periods of the compiled loop, ``set_params(changes)`` applies a
 parameter change under the rules of the ``params`` service, ``event(name, ...)`` applies
-an event (``estop``: zero torque, latched until ``reset``; ``reset``: back to t = 0,
+an event (``estop``: zero torque and frozen compensators, latched until ``reset``; ``reset``: back to t = 0,
 optionally with ``set`` overrides of any scenario key; ``pause``/``resume``/``step`` are
 logged: the caller decides when to advance). With a recorder attached, every period and
 every accepted change lands in the recording with its period index, so ``resim`` can
@@ -19,9 +19,9 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
-from snakevhc.app.record.capture import advance_captured
-from snakevhc.app.runtime.engine import REC_NAMES, REC_SIZE, STATUS_OK
+from snakevhc.app.runtime.fields import REC_SIZE, RECORD_FIELDS
 from snakevhc.app.runtime.simulation import RunResult, Simulation, finish
+from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import Scenario, ScenarioError
 
 CHUNK = 10_000
@@ -88,7 +88,7 @@ class Session:
         while left > 0 and self.sim.status == STATUS_OK:
             m = min(chunk, left)
             k0 = self.sim.k
-            rec, ys, us = advance_captured(self.sim, m, estop=self.estopped)
+            rec, ys, us = self.sim.advance_captured(m, estop=self.estopped)
             if self.recorder is not None and len(rec):
                 self.recorder.periods(self.n, self.ns, T_ns, k0, rec, ys, us, self.estopped)
             self.n += len(rec)
@@ -182,7 +182,7 @@ def record_run(scenario: Scenario, path, progress=None, background: bool = True,
     """A headless run (``snakevhc run ... --out FILE.mcap``): the RunResult, every period recorded."""
     from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
     cls = BackgroundRecorder if background else McapRecorder
-    rec = cls(path, robot="sim", record_fields=REC_NAMES, compression=compression,
+    rec = cls(path, robot="sim", record_fields=RECORD_FIELDS, compression=compression,
               extra_meta={"control_period": repr(scenario.control_period), "scenario": scenario.name})
     ses = Session(scenario, recorder=rec)
     t0 = time.perf_counter()

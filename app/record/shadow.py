@@ -1,6 +1,6 @@
 """The shadow run: what a proposed parameter change would do, simulated ahead from the live state.
 
-``fork(sim)`` copies a running Simulation (plant and compensator state, path hints, the
+``Simulation.fork()`` copies a running Simulation (plant and compensator state, path hints, the
 noise streams where they are), so that advancing the copy is exactly what the original
 would do next; ``shadow_run(sim, changes, horizon_s)`` applies the proposed changes to a
 fork and runs the compiled loop ``horizon_s`` of robot time ahead. With no changes the
@@ -9,27 +9,16 @@ the controller's model and the plant scenario: it is a model prediction, not the
 """
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from snakevhc.app.runtime.engine import REC, engine_buffers
+from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.control.metrics import Metrics, compute_metrics
 
 DEFAULT_HORIZON_S = 60.0
-
-
-def fork(sim: Simulation) -> Simulation:
-    """An independent copy of a running Simulation (advancing it leaves ``sim`` untouched)."""
-    new = copy.copy(sim)
-    for name in ("x", "cs", "hint", "hint_true", "last_record", "rp", "cp", "pp", "pdata", "limits"):
-        setattr(new, name, np.array(getattr(sim, name), copy=True))
-    new.noise = copy.deepcopy(sim.noise)
-    new.buf = engine_buffers(sim.N)
-    return new
 
 
 @dataclass
@@ -56,7 +45,7 @@ def shadow_run(sim: Simulation, changes: dict | None = None, horizon_s: float = 
     """
     if not horizon_s > 0:
         raise ValueError(f"horizon_s must be > 0, got {horizon_s!r}")
-    f = fork(sim)
+    f = sim.fork()
     if changes:
         f.update(sim.scenario.with_overrides(changes))
     n = int(round(horizon_s / sim.scenario.control_period))
@@ -67,9 +56,9 @@ def shadow_run(sim: Simulation, changes: dict | None = None, horizon_s: float = 
     metrics = None
     if len(rec):
         P = rec[:, [REC["px"], REC["py"]]]
-        metrics = compute_metrics(rec[:, REC["t"]], rec[:, REC["h"]], rec[:, REC["u_norm"]], rec[:, REC["u_absmax"]],
-                                  f.scenario.path.distance(P), t_start + 0.5 * horizon_s)
+        metrics = compute_metrics(rec[:, REC["t"]], rec[:, REC["h_true"]], rec[:, REC["u_norm"]],
+                                  rec[:, REC["u_absmax"]], f.scenario.path.distance(P), t_start + 0.5 * horizon_s)
     return ShadowResult(rec, f.status, t_start, horizon_s, wall, metrics)
 
 
-__all__ = ["fork", "shadow_run", "ShadowResult", "DEFAULT_HORIZON_S"]
+__all__ = ["shadow_run", "ShadowResult", "DEFAULT_HORIZON_S"]

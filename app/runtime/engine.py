@@ -71,7 +71,7 @@ def engine_buffers(N: int) -> dict:
 
 @njit()
 def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_true, T, n_sub, k0, n,
-                noise, limits, estop, rec, ws_plant, ws_ctrl, y, th, thd, p, pdot, u, ua, tele, hv,
+                noise, limits, estop, rec, ys, us, ws_plant, ws_ctrl, y, th, thd, p, pdot, u, ua, tele, hv,
                 cs_hold):
     """Run n control periods from period index k0; returns (status, periods done).
 
@@ -81,8 +81,11 @@ def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_tru
     u_max and the plant integrates them over T. With ``estop`` the torques applied are
     zero and the compensators are held (computed, then put back), so an e-stopped robot
     coasts to rest and its controller never winds up. limits = [lam_dot_max, phi0_max].
-    rec (n, REC_SIZE) receives one row per period (app.runtime.fields).
+    rec (n, REC_SIZE) receives one row per period (app.runtime.fields); ys (n, 2N + 4) and
+    us (n, N - 1), when they have rows, receive each period's measurement and applied
+    torques (recordings); pass (0, ...) arrays to skip them.
     """
+    capture = ys.shape[0] > 0
     N = th.shape[0]
     u_max = rp[RP_UMAX]
     for k in range(n):
@@ -104,6 +107,9 @@ def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_tru
                 ua[i] = 0.0
         else:
             saturate(u, u_max, ua)
+        if capture:
+            ys[k, :] = y
+            us[k, :] = ua
         unorm = 0.0
         umax_abs = 0.0
         for i in range(N - 1):

@@ -10,6 +10,7 @@ records only as asked, so its memory does not grow with its duration.
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -110,20 +111,39 @@ class Simulation:
 
         estop: zero torque applied and compensators held, for these n periods.
         """
+        return self._advance(n, estop, 0)[0]
+
+    def advance_captured(self, n: int, estop: bool = False):
+        """Like ``advance``; returns (records, measurements y (n, 2N + 4), applied torques (n, N - 1))."""
+        return self._advance(n, estop, n)
+
+    def _advance(self, n: int, estop: bool, n_capture: int):
+        N = self.N
         if self.status != STATUS_OK or n <= 0:
-            return np.zeros((0, REC_SIZE))
+            return np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1))
         sc = self.scenario
         rec = np.empty((n, REC_SIZE))
+        ys, us = np.empty((n_capture, 2 * N + 4)), np.empty((n_capture, N - 1))
         noise = self.noise.block(self.k, n)
         status, done = run_periods(self.rp, self.x, self.ctrl_id, self.cp, self.cs, self.l_ctrl,
                                    self.path.kind, self.pdata, self.hint, self.hint_true,
                                    sc.control_period, sc.substeps, self.k, n, noise, self.limits,
-                                   bool(estop), rec, **self.buf)
-        self.k += int(done)
+                                   bool(estop), rec, ys, us, **self.buf)
+        done = int(done)
+        self.k += done
         self.status = int(status)
         if done:
             self.last_record = rec[done - 1].copy()
-        return rec[:done]
+        return rec[:done], ys[:done], us[:done]
+
+    def fork(self) -> Simulation:
+        """An independent copy (state, compensators, noise streams): advancing it leaves this one untouched."""
+        new = copy.copy(self)
+        for name in ("x", "cs", "hint", "hint_true", "last_record", "rp", "cp", "pdata", "limits"):
+            setattr(new, name, np.array(getattr(self, name), copy=True))
+        new.noise = copy.deepcopy(self.noise)
+        new.buf = engine_buffers(self.N)
+        return new
 
     def run(self, progress=None, chunk: int = DEFAULT_CHUNK, on_chunk=None, keep_every: int | None = 1,
             ) -> RunResult:

@@ -15,13 +15,13 @@ from snakevhc.app.record.reader import iter_messages
 from snakevhc.app.record.replay import state_y
 from snakevhc.app.record.session import Action, Session
 from snakevhc.app.record.writer import McapRecorder
-from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.fields import RECORD_FIELDS
 from snakevhc.app.scenario import load_scenario
 
 
 def test_replay_on_the_bus_carries_the_recorded_states_and_telemetry(tmp_path):
     path = tmp_path / "s.mcap"
-    ses = Session(load_scenario("paper-circle", ["duration=600"]), McapRecorder(path, record_fields=REC_NAMES))
+    ses = Session(load_scenario("paper-circle", ["duration=600"]), McapRecorder(path, record_fields=RECORD_FIELDS))
     ses.run(2000, [Action(1000, "event", "estop"), Action(1500, "event", "reset")])
     ses.close()
     ys = {m["n"] + 1: state_y(m)[0] for m in iter_messages(path, "state")}

@@ -13,7 +13,6 @@ from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
 from snakevhc.app.link.zenoh.session import open_session
 from snakevhc.app.record import schema
-from snakevhc.app.record.capture import advance_captured
 from snakevhc.app.record.reader import iter_messages, open_recording
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.scenario import load_scenario
@@ -81,7 +80,7 @@ def test_record_attaches_to_a_robot_and_keeps_what_the_bus_carries(tmp_path, cap
     assert seqs == list(range(1, PERIODS + 1)), (len(seqs), seqs[:3], seqs[-3:])
     # and each is bit for bit the measurement of the same period in process
     sc = load_scenario("paper-circle", ["noise.sigma_theta=0.01"])
-    _, ys, _ = advance_captured(Simulation(sc), PERIODS)
+    _, ys, _ = Simulation(sc).advance_captured(PERIODS)
     N = sc.robot.N
     by_seq = {m["seq"]: m for m in states}
     got = np.array([by_seq[s]["phi"] + [by_seq[s]["theta_N"], by_seq[s]["x_N"], by_seq[s]["y_N"]] +

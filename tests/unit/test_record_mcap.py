@@ -7,11 +7,10 @@ import tomllib
 from mcap.reader import make_reader
 
 from snakevhc.app.record import schema
-from snakevhc.app.record.capture import advance_captured
 from snakevhc.app.record.reader import RecordingError, iter_all, iter_messages, open_recording
 from snakevhc.app.record.session import record_run
 from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
-from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.fields import RECORD_FIELDS
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import from_dict, load_scenario
 
@@ -26,11 +25,11 @@ def test_captured_loop_is_the_engine_bit_for_bit():
     sc = _sc(3.0, "noise.sigma_theta=0.02")
     a, b = Simulation(sc), Simulation(sc)
     ra = a.advance(2500)
-    rb, ys, us = advance_captured(b, 2500)
+    rb, ys, us = b.advance_captured(2500)
     assert ra.tobytes() == rb.tobytes() and a.x.tobytes() == b.x.tobytes() and a.cs.tobytes() == b.cs.tobytes()
     assert ys.shape == (2500, 2 * sc.robot.N + 4) and us.shape == (2500, sc.robot.N - 1)
     # the torque norm of the record is the norm of the captured applied torques
-    assert np.allclose(np.linalg.norm(us, axis=1), rb[:, REC_NAMES.index("u_norm")], rtol=1e-12, atol=0)
+    assert np.allclose(np.linalg.norm(us, axis=1), rb[:, RECORD_FIELDS.index("u_norm")], rtol=1e-12, atol=0)
 
 
 def _check_file(path, periods, N):
@@ -59,7 +58,7 @@ def test_ten_second_run_has_ten_thousand_messages_per_channel_equal_to_the_run(t
     _check_file(path, 10_000, sc.robot.N)
     ref = simulate(sc)
     assert res.records.tobytes() == ref.records.tobytes() and res.metrics == ref.metrics
-    tele = np.array([[m[f] for f in REC_NAMES] for m in iter_messages(path, "telemetry")])
+    tele = np.array([[m[f] for f in RECORD_FIELDS] for m in iter_messages(path, "telemetry")])
     assert tele.tobytes() == ref.records.tobytes()  # JSON floats round-trip exactly
     ns = [ns for topic, ns, _ in iter_all(path) if topic.endswith("/telemetry")]
     assert ns == [k * 1_000_000 for k in range(10_000)]  # log time = period index * 1 ms
@@ -70,10 +69,10 @@ def test_ten_second_run_has_ten_thousand_messages_per_channel_equal_to_the_run(t
 def test_vectorised_records_equal_one_add_message_per_message(tmp_path):
     sc = _sc(2.0)
     sim = Simulation(sc)
-    rec, ys, us = advance_captured(sim, 2000)
+    rec, ys, us = sim.advance_captured(2000)
     files = []
     for bulk in (True, False):
-        w = McapRecorder(tmp_path / f"{bulk}.mcap", record_fields=REC_NAMES)
+        w = McapRecorder(tmp_path / f"{bulk}.mcap", record_fields=RECORD_FIELDS)
         w.bulk = bulk
         w.periods(0, 0, 1_000_000, 0, rec[:700], ys[:700], us[:700])
         w.message("events", 700_000_000, {"n": 700, "k": 700, "t": 0.7, "seq": 0, "event": "estop", "fields": {}})
@@ -96,9 +95,9 @@ def test_background_and_in_process_writers_write_the_same_messages(tmp_path):
     out = []
     for cls in (McapRecorder, BackgroundRecorder):
         sim = Simulation(sc)
-        w = cls(tmp_path / f"{cls.__name__}.mcap", record_fields=REC_NAMES)
+        w = cls(tmp_path / f"{cls.__name__}.mcap", record_fields=RECORD_FIELDS)
         for i in range(3):
-            r, y, u = advance_captured(sim, 500)
+            r, y, u = sim.advance_captured(500)
             w.periods(500 * i, 500_000_000 * i, 1_000_000, 500 * i, r, y, u)
         w.close()
         out.append(list(iter_all(tmp_path / f"{cls.__name__}.mcap")))
@@ -155,7 +154,7 @@ def _viewer_can_parse(sch: dict, where: str) -> None:
 
 def test_every_schema_is_one_foxglove_and_lichtblick_parse():
     from snakevhc.app.record.bus import _schemas
-    sims = [schema.state_schema(), schema.cmd_schema(), schema.record_schema(REC_NAMES), schema.event_schema(),
+    sims = [schema.state_schema(), schema.cmd_schema(), schema.record_schema(RECORD_FIELDS), schema.event_schema(),
             schema.params_schema(), schema.scenario_schema()]
     for i, js in enumerate(sims + [js for _, js in _schemas().values()]):
         _viewer_can_parse(json.loads(js), f"schema {i}")

@@ -7,7 +7,7 @@ from snakevhc.app.record.reader import iter_messages, open_recording
 from snakevhc.app.record.resim import load_script, resimulate
 from snakevhc.app.record.session import Action, Session
 from snakevhc.app.record.writer import McapRecorder
-from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.fields import RECORD_FIELDS
 from snakevhc.app.scenario import load_scenario
 
 TOTAL = 6000
@@ -32,7 +32,7 @@ def _record(path, script=SCRIPT, drop=None):
             if drop is not None and name == drop[0] and obj.get("n") == drop[1]:
                 return
             super().message(name, ns, obj)
-    rec = Dropping(path, record_fields=REC_NAMES)
+    rec = Dropping(path, record_fields=RECORD_FIELDS)
     ses = Session(_sc(), recorder=rec)
     ses.run(TOTAL, script)
     ses.close()
@@ -96,7 +96,7 @@ def test_resim_names_the_first_difference(tmp_path, capsys):
 
 def test_a_refused_change_is_not_recorded_and_the_session_goes_on(tmp_path):
     path = tmp_path / "refused.mcap"
-    rec = McapRecorder(path, record_fields=REC_NAMES)
+    rec = McapRecorder(path, record_fields=RECORD_FIELDS)
     ses = Session(_sc(), recorder=rec)
     ses.advance(300)
     for bad in ({"robot.N": 12}, {"gains.K_P": -1.0}, {"nonsense.key": 1}):

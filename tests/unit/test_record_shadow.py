@@ -1,7 +1,7 @@
 """The shadow run predicts exactly what the loop does when the proposed change is applied."""
 import pytest
 
-from snakevhc.app.record.shadow import fork, shadow_run
+from snakevhc.app.record.shadow import shadow_run
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.scenario import ScenarioError, load_scenario
 
@@ -16,7 +16,7 @@ def _live():
 def test_a_fork_continues_exactly_like_the_original_and_leaves_it_untouched():
     sim = _live()
     x0 = sim.x.copy()
-    f = fork(sim)
+    f = sim.fork()
     a = f.advance(2000)
     assert sim.x.tobytes() == x0.tobytes() and sim.k == 1500  # the live run did not move
     b = sim.advance(2000)

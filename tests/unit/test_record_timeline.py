@@ -4,21 +4,21 @@ import numpy as np
 from snakevhc.app.record.session import Action, Session
 from snakevhc.app.record.timeline import change_label, load_timeline
 from snakevhc.app.record.writer import McapRecorder
-from snakevhc.app.runtime.engine import REC_NAMES
+from snakevhc.app.runtime.fields import RECORD_FIELDS
 from snakevhc.app.scenario import load_scenario
 
 
 def test_timeline_has_every_period_and_labelled_marks(tmp_path):
     sc = load_scenario("paper-circle", ["duration=600"])
     path = tmp_path / "s.mcap"
-    ses = Session(sc, recorder=McapRecorder(path, record_fields=REC_NAMES))
+    ses = Session(sc, recorder=McapRecorder(path, record_fields=RECORD_FIELDS))
     recs = ses.run(3000, [Action(1000, "params", values={"gains.K_tran": 1.0}),
                           Action(2000, "event", "estop"),
                           Action(2500, "event", "reset", {"set": {"gains.v": 0.08}})], keep=True)
     ses.close()
     tl = load_timeline(path)
     assert len(tl) == 3000 and np.allclose(tl.t_rec, np.arange(3000) * 1e-3, rtol=0, atol=1e-12)
-    assert tl.columns["h"].tobytes() == recs[:, REC_NAMES.index("h")].tobytes()
+    assert tl.columns["h"].tobytes() == recs[:, RECORD_FIELDS.index("h")].tobytes()
     assert [(m.n, m.kind, m.label) for m in tl.marks] == [
         (1000, "params", "K_tran 0.6 → 1"), (2000, "estop", "estop"), (2500, "reset", "reset (v 0.05 → 0.08)")]
     assert tl.index_at(1.0005) == 1000 and tl.index_at(-5) == 0 and tl.index_at(99) == 2999
