@@ -37,7 +37,7 @@ import numpy as np
 
 SCHEMA_VERSION = 1
 MAGIC = b"SV"
-TYPE_STATE, TYPE_CMD, TYPE_TELEMETRY = 1, 2, 3
+TYPE_STATE, TYPE_CMD, TYPE_TELEMETRY, TYPE_HISTORY = 1, 2, 3, 4
 HEADER = struct.Struct("<2sBBHHIIQd")
 HEADER_SIZE = HEADER.size  # 32
 MAX_JOINTS = 1024
@@ -69,7 +69,8 @@ TELEMETRY_FIELDS = (
 )
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
-EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise": {...}}}
+EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set",  # set: {"values": {"noise": {...}}}
+               "release")  # release: {"epoch": E}: the owning controller gives the robot up
 MAX_EVENT_BYTES = 4096
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
@@ -91,6 +92,8 @@ class Keys:
     events: str
     alive_plant: str
     alive_controller: str
+    status: str = ""
+    history: str = ""
 
 
 def keys(robot: str = "sim") -> Keys:
@@ -99,7 +102,7 @@ def keys(robot: str = "sim") -> Keys:
         raise WireError(f"robot id must be 1-64 characters of A-Z a-z 0-9 _ -, got {robot!r}")
     b = f"snakevhc/{robot}"
     return Keys(robot, f"{b}/state", f"{b}/cmd", f"{b}/telemetry", f"{b}/params", f"{b}/events",
-                f"{b}/alive/plant", f"{b}/alive/controller")
+                f"{b}/alive/plant", f"{b}/alive/controller", f"{b}/status", f"{b}/history")
 
 
 @dataclass(frozen=True)
@@ -163,9 +166,11 @@ def _header(buf, mtype):
             raise WireError(f"payload must be bytes, got {type(buf).__name__}") from None
     if len(buf) < HEADER_SIZE:
         raise WireError(f"message too short: {len(buf)} bytes < header {HEADER_SIZE}")
-    magic, ver, typ, n, flags, epoch, _res, seq, t = HEADER.unpack_from(buf, 0)
+    magic, ver, typ, n, flags, epoch, reserved, seq, t = HEADER.unpack_from(buf, 0)
     if magic != MAGIC:
         raise WireError(f"bad magic {magic!r}")
+    if reserved != 0:
+        raise WireError(f"reserved header field must be 0, got {reserved}")
     if ver != SCHEMA_VERSION:
         raise WireError(f"schema version {ver} not supported (this is {SCHEMA_VERSION})")
     if typ != mtype:
@@ -374,3 +379,74 @@ def measurement_from_state(msg: StateMsg):
 def flag_names(flags: int) -> list[str]:
     """Names of the state flag bits set in flags."""
     return [name for bit, name in STATE_FLAG_NAMES.items() if flags & bit]
+
+
+# ---- robot side: the status report and the telemetry history (type 4)
+#
+# status (snakevhc/<robot>/status): UTF-8 JSON object at ~STATUS_HZ, written by the robot:
+#   {"v": 1, "robot": id, "t": robot time, "epoch": robot epoch, "seq": last state seq,
+#    "flags": [flag names], "flag_bits": int, "owner": controller epoch or null,
+#    "owner_alive": bool or null (null: the owner shows no keyed liveliness token),
+#    "drops": {"bad", "stale", "duplicate", "foreign", "other_epoch": counts},
+#    "last_drop": {"reason", "detail"}, "watchdog": {"tripped", "timeout_s", "trips"},
+#    "saturation": {"saturated", "u_max" (null: no limit), "periods"}, "periods", "steps_left",
+#    "started", "diverged": reason or null, "mode": "lockstep" | "realtime" | "local"}
+# history (snakevhc/<robot>/history): the 32-byte header with type 4, n = TELEMETRY_SIZE,
+#   epoch = the robot's, t = robot time of the last row; payload m rows of (t, TELEMETRY_FIELDS...)
+#   float64, sampled in robot time every `history_every` periods (rows since the last message).
+STATUS_HZ = 2.0
+MAX_STATUS_BYTES = 16384
+MAX_HISTORY_ROWS = 8192
+
+
+def encode_status(robot: str, report: dict) -> bytes:
+    """The status JSON of a robot report (RobotLink.status); non-finite numbers become null."""
+    def clean(v):
+        if isinstance(v, dict):
+            return {str(k): clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        if isinstance(v, (float, np.floating)):
+            return float(v) if math.isfinite(v) else None
+        if isinstance(v, np.integer):
+            return int(v)
+        return v
+    return json.dumps({"v": SCHEMA_VERSION, "robot": robot, **clean(report)}, allow_nan=False).encode()
+
+
+def decode_status(buf) -> dict:
+    """Parse a status report; WireError on bad JSON or version."""
+    try:
+        b = bytes(buf)
+        if len(b) > MAX_STATUS_BYTES:
+            raise WireError(f"status larger than {MAX_STATUS_BYTES} bytes")
+        d = json.loads(b.decode("utf-8"), parse_constant=_no_const)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, TypeError) as exc:
+        raise WireError(f"status is not JSON: {exc}") from None
+    if not isinstance(d, dict) or d.get("v") != SCHEMA_VERSION:
+        raise WireError("status must be a JSON object of schema version 1")
+    return d
+
+
+def encode_history(seq: int, rows, epoch: int = 0, flags: int = 0) -> bytes:
+    """History message of rows (m, 1 + TELEMETRY_SIZE): column 0 robot time, then TELEMETRY_FIELDS."""
+    rows = np.ascontiguousarray(rows, dtype="<f8")
+    if rows.ndim != 2 or rows.shape[1] != 1 + TELEMETRY_SIZE or not 1 <= len(rows) <= MAX_HISTORY_ROWS:
+        raise WireError(f"history rows must be (1..{MAX_HISTORY_ROWS}, {1 + TELEMETRY_SIZE}), got {rows.shape}")
+    if not np.all(np.isfinite(rows[:, 0])):
+        raise WireError("history times must be finite")
+    hdr = HEADER.pack(MAGIC, SCHEMA_VERSION, TYPE_HISTORY, TELEMETRY_SIZE, int(flags) & STATE_FLAGS_MASK,
+                      _u32("epoch", epoch), 0, _u64("seq", seq), float(rows[-1, 0]))
+    return hdr + rows.tobytes()
+
+
+def decode_history(buf):
+    """(seq, t, flags, epoch, rows): rows (m, 1 + TELEMETRY_SIZE); WireError on a wrong size or type."""
+    buf, n, flags, epoch, seq, t = _header(buf, TYPE_HISTORY)
+    w = 8 * (1 + TELEMETRY_SIZE)
+    if n != TELEMETRY_SIZE or (len(buf) - HEADER_SIZE) % w or len(buf) == HEADER_SIZE:
+        raise WireError(f"history with {n} fields / {len(buf)} bytes, expected rows of {1 + TELEMETRY_SIZE} float64")
+    rows = np.frombuffer(buf, dtype="<f8", offset=HEADER_SIZE).reshape(-1, 1 + TELEMETRY_SIZE).copy()
+    if not np.all(np.isfinite(rows[:, 0])):
+        raise WireError("non-finite time in history")
+    return seq, t, flags, epoch, rows

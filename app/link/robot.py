@@ -1,0 +1,365 @@
+"""The robot side of the link as pure state machines: which command is applied, held or dropped.
+
+No Zenoh, no threads, no clock of its own: every input carries ``now`` (the adapter's
+monotonic clock, seconds). Two layers:
+
+``RunControl`` - the run's modes, shared by every loop (Zenoh plant, dashboard local loop):
+  * pause: robot time stops, zero torque, every state carries PAUSED;
+  * step n: from now on n periods are run, then paused again (a step while running pauses
+    first); n in [1, MAX_STEP];
+  * estop: latched zero torque (robot time runs on, the snake coasts to rest), ESTOP on every
+    state; only ``reset`` clears it; ``resume`` does not;
+  * reset [set]: a new robot epoch (random u32) with, optionally, a new scenario (any keys,
+    robot.N and controller included); clears e-stop, divergence, steps; keeps paused
+    unless the event says ``"paused": true/false``;
+  * divergence: a non-finite or runaway plant state latches DIVERGED; robot time stops,
+    zero torque, the last finite measurement is published until ``reset``.
+
+``RobotLink(RunControl)`` - commands from controllers over a wire:
+  * a command is *accepted* only if it decodes (schema, size, finite, reserved = 0, joint
+    count), answers a state of the current robot epoch, that state is recent (published at
+    most ``watchdog`` s ago; in lockstep: the state being waited for, however long ago), it comes from the
+    owning controller epoch, its seq is higher than the owner's last accepted one and it does
+    not answer an older state than the command held; otherwise it is dropped and counted by
+    reason (DROP_REASONS);
+  * ownership: the first accepted command binds the robot to its controller epoch. Another
+    epoch is dropped as ``foreign`` until the owner releases (``release`` event with its
+    epoch), or the owner is gone - its liveliness token was withdrawn (``controller_alive``),
+    or, for an owner that never showed a keyed token, no command of it was accepted for
+    ``release_after`` s - and the watchdog has expired since its last command. With
+    ``handover=True`` a new epoch takes over at once (deliberate handover). The owner stays
+    bound across a robot reset;
+  * each period the held command is applied (clipped to the finite ``u_max``: SATURATED) if
+    the state it answers was published within ``watchdog`` s; else zero torque and
+    WATCHDOG_TRIPPED (only once a controller owns the robot: never before the first command);
+  * BAD_INPUT is set on the next state after a drop of a reason in BAD_INPUT_REASONS
+    (malformed input and foreign controllers; stale, duplicate and other-epoch drops are
+    normal consequences of timing and re-sent states, counted but not flagged).
+"""
+from __future__ import annotations
+
+import collections
+import math
+import random
+
+import numpy as np
+
+from snakevhc.app.link import wire
+
+DROP_REASONS = ("bad", "stale", "duplicate", "foreign", "other_epoch")
+BAD_INPUT_REASONS = frozenset({"bad", "foreign"})
+MAX_STEP = 100_000
+X_MAX = 1e6          # a plant state component beyond this is a runaway
+RING = 4096          # publication times kept for the recent-states window
+MAX_TOKENS = 256     # controller liveliness tokens remembered
+
+
+def new_epoch() -> int:
+    """A random non-zero u32 run id."""
+    return random.SystemRandom().randrange(1, 2**32)
+
+
+def runaway(x, limit: float = X_MAX) -> bool:
+    """True if the plant state x is non-finite or a component exceeds ``limit`` in magnitude."""
+    x = np.asarray(x, float)
+    return not bool(np.all(np.isfinite(x))) or bool(np.any(np.abs(x) > limit))
+
+
+class LogLimiter:
+    """Rate-limited log lines: the first of a kind at once, then one summary per ``every`` s."""
+
+    def __init__(self, every: float = 5.0):
+        self.every = float(every)
+        self.last: dict[str, float] = {}
+        self.held: dict[str, int] = collections.Counter()
+
+    def __call__(self, kind: str, msg: str, now: float) -> str | None:
+        """The line to print now, or None (counted into the next summary of that kind)."""
+        t = self.last.get(kind)
+        if t is not None and now - t < self.every:
+            self.held[kind] += 1
+            return None
+        self.last[kind] = now
+        n = self.held.pop(kind, 0)
+        return msg + (f" (+{n} more since)" if n else "")
+
+
+class RunControl:
+    """pause, step n, e-stop latch, reset request and divergence of one run (see the module docstring)."""
+
+    def __init__(self, paused: bool = False, epoch: int | None = None):
+        self.epoch = epoch or new_epoch()
+        self.paused = bool(paused)
+        self.steps_left = 0
+        self.estop = False
+        self.diverged: str | None = None
+        self.saturated = False
+        self.periods = 0
+        self.notes: collections.deque = collections.deque(maxlen=64)  # (kind, message) for the adapter's log
+
+    def note(self, kind: str, msg: str) -> None:
+        self.notes.append((kind, msg))
+
+    def event(self, ev: dict):
+        """Apply a decoded event; returns an action for the adapter or None.
+
+        Actions: ("reset", set_dict) - rebuild the plant (and controller) from the current
+        scenario with set_dict applied, then call ``reset``; ("set", values); ("release", epoch).
+        """
+        name = ev.get("event")
+        if name == "pause":
+            self.paused, self.steps_left = True, 0
+        elif name == "resume":
+            self.paused, self.steps_left = False, 0
+        elif name == "estop":
+            if not self.estop:
+                self.note("estop", "e-stop: zero torque latched until reset")
+            self.estop = True
+        elif name == "step":
+            n = ev.get("n", 1)
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_STEP:
+                self.note("refused", f"step refused: n must be an integer in [1, {MAX_STEP}], got {n!r}")
+                return None
+            self.paused = True
+            self.steps_left = min(MAX_STEP, self.steps_left + n)
+        elif name == "reset":
+            s = ev.get("set") or {}
+            if not isinstance(s, dict):
+                self.note("refused", "reset refused: set must be a table of scenario keys")
+                return None
+            return ("reset", s, ev.get("paused"))
+        elif name == "set":
+            return ("set", ev.get("values"))
+        elif name == "release":
+            return ("release", ev.get("epoch"))
+        return None
+
+    def reset(self, paused=None, epoch: int | None = None) -> None:
+        """A new run: new epoch, e-stop and divergence cleared, no steps pending."""
+        self.epoch = epoch or new_epoch()
+        self.estop = False
+        self.diverged = None
+        self.saturated = False
+        self.steps_left = 0
+        self.periods = 0
+        if isinstance(paused, bool):
+            self.paused = paused
+
+    def budget(self, n: int) -> int:
+        """How many of n wanted periods may run now (0 when paused without steps or diverged)."""
+        if self.diverged is not None:
+            return 0
+        if self.paused:
+            return min(n, self.steps_left)
+        return n
+
+    def advanced(self, n: int) -> None:
+        """n periods were run."""
+        self.periods += n
+        if self.paused:
+            self.steps_left = max(0, self.steps_left - n)
+
+    def diverge(self, reason: str) -> None:
+        if self.diverged is None:
+            self.diverged = reason
+            self.note("diverged", f"diverged: {reason}; zero torque until reset")
+
+    def flags(self) -> int:
+        f = 0
+        if self.estop:
+            f |= wire.ESTOP
+        if self.paused and not self.steps_left:
+            f |= wire.PAUSED
+        if self.saturated:
+            f |= wire.SATURATED
+        if self.diverged is not None:
+            f |= wire.DIVERGED
+        return f
+
+
+class RobotLink(RunControl):
+    """RunControl plus commands from controllers: watchdog, ownership, drops (module docstring)."""
+
+    def __init__(self, n_joints: int, u_max: float, watchdog: float = 0.05, lockstep: bool = False,
+                 handover: bool = False, release_after: float = 1.0, paused: bool = False, epoch: int | None = None):
+        super().__init__(paused, epoch)
+        if not u_max > 0:
+            raise ValueError(f"u_max must be > 0, got {u_max!r}")
+        if not watchdog > 0 or not math.isfinite(watchdog):
+            raise ValueError(f"watchdog must be a finite time > 0, got {watchdog!r}")
+        self.n_joints = int(n_joints)
+        self.u_max = float(u_max)
+        self.watchdog = float(watchdog)
+        self.lockstep = bool(lockstep)
+        self.handover = bool(handover)
+        self.release_after = max(float(release_after), self.watchdog)
+        self.seq = 0                 # last state seq published (continues across resets)
+        self.seq0 = 1                # first state seq of the current robot epoch
+        self.pub = np.full(RING, -math.inf)
+        self.owner: int | None = None
+        self.owner_seq = -1          # the owner's last accepted cmd seq
+        self.owner_last = -math.inf  # when its last command was accepted
+        self.tokens: dict[int, bool] = {}
+        self.latest = None           # (u, state_seq) of the held command
+        self.started = False         # a command was accepted in this robot epoch
+        self.drops = dict.fromkeys(DROP_REASONS, 0)
+        self.last_drop = ("", "")
+        self.bad_since = False
+        self.wd_tripped = False
+        self.wd_trips = 0
+        self.sat_periods = 0
+        self.zero = np.zeros(self.n_joints)
+
+    # ---- states out
+    def publish(self, now: float) -> tuple[int, int]:
+        """A new state is published now: (its seq, its flags). Clears BAD_INPUT."""
+        flags = self.flags()
+        self.seq += 1
+        self.pub[self.seq % RING] = now
+        self.bad_since = False
+        return self.seq, flags
+
+    def flags(self) -> int:
+        f = super().flags()
+        if self.lockstep:
+            f |= wire.LOCKSTEP
+        if self.wd_tripped:
+            f |= wire.WATCHDOG_TRIPPED
+        if self.bad_since:
+            f |= wire.BAD_INPUT
+        return f
+
+    # ---- commands in
+    def _drop(self, reason: str, detail: str):
+        self.drops[reason] += 1
+        self.last_drop = (reason, detail)
+        if reason in BAD_INPUT_REASONS:
+            self.bad_since = True
+        self.note("drop-" + reason, f"dropped cmd ({reason}, {self.drops[reason]} so far): {detail}")
+        return reason
+
+    def _published_at(self, s: int) -> float:
+        if s < 1 or s > self.seq or s <= self.seq - RING:
+            return -math.inf
+        return float(self.pub[s % RING])
+
+    def owner_gone(self, now: float) -> bool:
+        """The owner released or is gone (token withdrawn, or silent) and the watchdog has expired."""
+        if self.owner is None:
+            return True
+        if now - self.owner_last <= self.watchdog:
+            return False
+        if self.owner in self.tokens:
+            return not self.tokens[self.owner]
+        return now - self.owner_last > self.release_after
+
+    def on_cmd(self, buf, now: float) -> str | None:
+        """Judge one received command: None if accepted (now held), else the drop reason."""
+        try:
+            c = wire.decode_cmd(buf)
+        except wire.WireError as exc:
+            return self._drop("bad", str(exc))
+        if len(c.u) != self.n_joints:
+            return self._drop("bad", f"cmd has {len(c.u)} torques, robot has {self.n_joints} joints")
+        s = c.state_seq
+        if s < self.seq0:
+            return self._drop("other_epoch", f"answers state {s} of an earlier robot epoch")
+        if (s != self.seq) if self.lockstep else now - self._published_at(s) > self.watchdog:
+            return self._drop("stale", f"answers state {s}, not a recent state (latest {self.seq})")
+        if c.epoch != self.owner:
+            if self.owner is not None and not self.handover and not self.owner_gone(now):
+                return self._drop("foreign", f"controller epoch {c.epoch:08x} while {self.owner:08x} owns the robot")
+            self.note("owner", f"controller {c.epoch:08x} now owns the robot"
+                      + (f" (was {self.owner:08x})" if self.owner is not None else ""))
+            self.owner, self.owner_seq, self.latest = c.epoch, -1, None
+        if c.seq <= self.owner_seq:
+            return self._drop("duplicate", f"cmd seq {c.seq} already had (last {self.owner_seq})")
+        if self.latest is not None and s < self.latest[1]:
+            return self._drop("stale", f"answers state {s}, older than the held command's {self.latest[1]}")
+        self.owner_seq, self.owner_last = c.seq, now
+        self.latest = (c.u, s)
+        self.started = True
+        return None
+
+    def controller_alive(self, epoch: int | None, alive: bool, now: float) -> None:
+        """A controller's liveliness token appeared or was withdrawn (epoch None: an unkeyed token)."""
+        if epoch is None:
+            return
+        if not alive and epoch == self.owner:
+            self.note("owner", f"owner {epoch:08x} gone (liveliness lost)")
+        self.tokens[epoch] = bool(alive)
+        if len(self.tokens) > MAX_TOKENS:
+            for e in [e for e, a in self.tokens.items() if not a and e != self.owner][:len(self.tokens) - MAX_TOKENS]:
+                del self.tokens[e]
+
+    def release(self, epoch) -> bool:
+        """The owner gives the robot up (its epoch must match); zero torque until a new command."""
+        if self.owner is None or epoch != self.owner:
+            self.note("refused", f"release refused: epoch {epoch!r} does not own the robot")
+            return False
+        self.note("owner", f"owner {self.owner:08x} released the robot")
+        self.owner, self.owner_seq, self.latest = None, -1, None
+        return True
+
+    def answered(self) -> bool:
+        """Lockstep: the command answering the state being waited for is held."""
+        return self.latest is not None and self.latest[1] == self.seq
+
+    def check_watchdog(self, now: float) -> bool:
+        """True (and WATCHDOG_TRIPPED latched) if an owner exists and no fresh command answers a recent state."""
+        fresh = self.latest is not None and now - self._published_at(self.latest[1]) <= self.watchdog
+        if self.lockstep:
+            fresh = self.answered() or now - self._published_at(self.seq) <= self.watchdog
+        if not fresh and self.owner is not None and not self.wd_tripped:
+            self.wd_tripped = True
+            self.wd_trips += 1
+            self.note("watchdog", f"watchdog: no command for {self.watchdog * 1e3:.0f} ms, zero torque")
+        return not fresh and self.owner is not None
+
+    def torque(self, now: float) -> np.ndarray:
+        """The torques to apply in this period (a new array, clipped to u_max); updates the flags."""
+        held = self.latest is not None and now - self._published_at(self.latest[1]) <= self.watchdog
+        if self.lockstep:
+            held = self.answered()
+        if not held:
+            self.check_watchdog(now)
+            self.saturated = False
+            return self.zero.copy()
+        if self.wd_tripped:
+            self.wd_tripped = False
+            self.note("recovered", "command link recovered after a watchdog trip; applying commands again")
+        if self.estop or self.diverged is not None or (self.paused and not self.steps_left):
+            self.saturated = False
+            return self.zero.copy()
+        u = self.latest[0]
+        self.saturated = bool(np.any(np.abs(u) > self.u_max))
+        self.sat_periods += self.saturated
+        return np.clip(u, -self.u_max, self.u_max)
+
+    def reset(self, paused=None, epoch: int | None = None, n_joints: int | None = None,
+              u_max: float | None = None) -> None:
+        """A new robot epoch; state seq continues, commands of earlier epochs become ``other_epoch``."""
+        super().reset(paused, epoch)
+        if n_joints is not None:
+            self.n_joints = int(n_joints)
+            self.zero = np.zeros(self.n_joints)
+        if u_max is not None:
+            if not u_max > 0:
+                raise ValueError(f"u_max must be > 0, got {u_max!r}")
+            self.u_max = float(u_max)
+        self.seq0 = self.seq + 1
+        self.latest = None
+        self.started = False
+        self.wd_tripped = False
+
+    def status(self, t: float, now: float) -> dict:
+        """The robot's own report (the ``status`` key; see wire.encode_status)."""
+        f = self.flags()
+        return {"t": float(t), "epoch": self.epoch, "seq": self.seq, "flags": wire.flag_names(f), "flag_bits": f,
+                "owner": self.owner, "owner_alive": None if self.owner not in self.tokens else self.tokens[self.owner],
+                "drops": dict(self.drops), "last_drop": {"reason": self.last_drop[0], "detail": self.last_drop[1]},
+                "watchdog": {"tripped": self.wd_tripped, "timeout_s": self.watchdog, "trips": self.wd_trips},
+                "saturation": {"saturated": self.saturated, "u_max": self.u_max if math.isfinite(self.u_max) else None,
+                               "periods": self.sat_periods},
+                "periods": self.periods, "steps_left": self.steps_left, "started": self.started,
+                "diverged": self.diverged, "mode": "lockstep" if self.lockstep else "realtime"}
