@@ -5,8 +5,8 @@ import os
 import sys
 import threading
 
-from snakevhc.app.link.zenoh import session as zsession
 from snakevhc.app.cli.main import add_scenario_args
+from snakevhc.app.link.zenoh import session as zsession
 
 
 def _scenario_args(p):
@@ -32,6 +32,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--record", metavar="FILE.npz", help="on exit, save per-period torques, flags, final state, latencies")
     p.add_argument("--drop-state", type=float, default=0.0, metavar="P",
                    help="fault injection: drop each state message with probability P")
+    p.add_argument("--no-torque-limit", action="store_true",
+                   help="run although robot.u_max is infinite (simulation only; a robot needs a finite limit)")
+    p.add_argument("--handover", action="store_true",
+                   help="deliberate handover: a new controller run takes the robot over from a live one")
+    p.add_argument("--paused", action="store_true", help="start paused (robot time starts with resume or step)")
     zsession.add_session_args(p, role="plant")
     p.set_defaults(func=cmd_plant)
 
@@ -73,24 +78,31 @@ def _open(args):
 
 
 def cmd_plant(args) -> int:
+    from snakevhc.app.link.zenoh.plant import PlantNode, torque_limit_error
     from snakevhc.app.scenario import load_scenario
-    from snakevhc.app.link.zenoh.plant import PlantNode
     sc = load_scenario(args.scenario, args.overrides)
-    if not 0.0 <= args.drop_state < 1.0 or not args.watchdog > 0:
-        print("snakevhc: error: --drop-state must be in [0, 1) and --watchdog > 0", file=sys.stderr)
+    if not 0.0 <= args.drop_state < 1.0 or not 0 < args.watchdog < 1e3:
+        print("snakevhc: error: --drop-state must be in [0, 1) and --watchdog in (0, 1000) s", file=sys.stderr)
+        return 2
+    if args.duration is not None and not 0 < args.duration < 1e9:
+        print("snakevhc: error: --duration must be a positive number of seconds", file=sys.stderr)
+        return 2
+    if (msg := torque_limit_error(sc, args.no_torque_limit)):
+        print(f"snakevhc: error: {msg}", file=sys.stderr)
         return 2
     s = _open(args)
     if s is None:
         return 2
     node = PlantNode(sc, s, robot=args.robot, lockstep=args.lockstep, watchdog=args.watchdog,
                      duration=args.duration, with_rates=not args.no_rates, drop_state=args.drop_state,
-                     record=args.record, quiet=args.quiet)
+                     record=args.record, quiet=args.quiet, no_torque_limit=args.no_torque_limit,
+                     handover=args.handover, paused=args.paused)
     return node.serve()
 
 
 def cmd_controller(args) -> int:
-    from snakevhc.app.scenario import load_scenario
     from snakevhc.app.link.zenoh.controller import ControllerNode
+    from snakevhc.app.scenario import load_scenario
     from snakevhc.control.rate_estimator import RateFilter
     sc = load_scenario(args.scenario, args.overrides)
     try:
