@@ -19,9 +19,9 @@ monotonic clock, seconds). Two layers:
   * a command is *accepted* only if it decodes (schema, size, finite, reserved = 0, joint
     count), answers a state of the current robot epoch, that state is recent (published at
     most ``watchdog`` s ago; in lockstep: the state being waited for, however long ago), it comes from the
-    owning controller epoch, its seq is higher than the owner's last accepted one and it does
-    not answer an older state than the command held; otherwise it is dropped and counted by
-    reason (DROP_REASONS);
+    owning controller epoch and it answers a newer state than the command held (one command
+    per state: the first valid answer wins; the cmd seq is informational, so a forged high seq
+    cannot wedge the owner); otherwise it is dropped and counted by reason (DROP_REASONS);
   * ownership: the first accepted command binds the robot to its controller epoch. Another
     epoch is dropped as ``foreign`` until the owner releases (``release`` event with its
     epoch), or the owner is gone - its liveliness token was withdrawn (``controller_alive``),
@@ -272,8 +272,8 @@ class RobotLink(RunControl):
             self.note("owner", f"controller {c.epoch:08x} now owns the robot"
                       + (f" (was {self.owner:08x})" if self.owner is not None else ""))
             self.owner, self.owner_seq, self.latest = c.epoch, -1, None
-        if c.seq <= self.owner_seq:
-            return self._drop("duplicate", f"cmd seq {c.seq} already had (last {self.owner_seq})")
+        if self.latest is not None and s == self.latest[1]:
+            return self._drop("duplicate", f"state {s} already answered (cmd seq {c.seq})")
         if self.latest is not None and s < self.latest[1]:
             return self._drop("stale", f"answers state {s}, older than the held command's {self.latest[1]}")
         self.owner_seq, self.owner_last = c.seq, now

@@ -244,3 +244,15 @@ def test_history_round_trip():
     assert seq == 4 and ep == 9 and t == rows[-1, 0] and back.tobytes() == rows.tobytes()
     with pytest.raises(wire.WireError):
         wire.decode_history(wire.encode_history(4, rows)[:-8])
+
+
+def test_a_forged_high_cmd_seq_cannot_wedge_the_owner():
+    lk = link()
+    s = bound(lk)
+    s, _ = lk.publish(0.01)
+    assert lk.on_cmd(cmd(2**63, s, [1e6, 1e6, 1e6]), 0.011) is None  # forged in the owner's epoch: clipped
+    np.testing.assert_array_equal(lk.torque(0.012), [2.0, 2.0, 2.0])
+    assert lk.on_cmd(cmd(3, s, [0, 0, 0]), 0.012) == "duplicate"  # one command per state
+    s, _ = lk.publish(0.02)
+    assert lk.on_cmd(cmd(4, s, [0.5, 0, 0]), 0.021) is None  # the owner's next answer is applied
+    np.testing.assert_array_equal(lk.torque(0.022), [0.5, 0, 0])

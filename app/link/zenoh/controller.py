@@ -14,11 +14,11 @@ import numpy as np
 import zenoh
 
 from snakevhc.app.link import wire
-from snakevhc.control.controller import Controller
-from snakevhc.sim.plant import Plant
 from snakevhc.app.link.params import ParamsService
-from snakevhc.app.link.zenoh.plant import DEFAULT_STALE, LAT_RING, LinkStats, _new_epoch, _Node, _publisher, _log
+from snakevhc.app.link.zenoh.plant import DEFAULT_STALE, LAT_RING, LinkStats, _log, _new_epoch, _Node, _publisher
+from snakevhc.control.controller import Controller
 from snakevhc.control.rate_estimator import RateFilter, fill_rates
+from snakevhc.sim.plant import Plant
 
 
 class _State:

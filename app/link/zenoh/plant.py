@@ -70,7 +70,8 @@ class PlantNode(_Node):
     def _new_plant(self, sc):
         self.sc, self.plant, self.N = sc, Plant(sc), sc.robot.N
         self.y = self.plant.measure().copy()
-        self.rec, self.buf = PeriodRecord(self.N - 1), b""
+        if getattr(self, "rec", None) is None or self.rec.u.shape[1] != self.N - 1:
+            self.rec = PeriodRecord(self.N - 1)  # kept across resets of the same robot
 
     # -- Zenoh callbacks: light work only
     def _on_alive(self, sample):
