@@ -195,7 +195,8 @@ class RobotLink(RunControl):
         self.release_after = max(float(release_after), self.watchdog)
         self.seq = 0                 # last state seq published (continues across resets)
         self.seq0 = 1                # first state seq of the current robot epoch
-        self.pub = np.full(RING, -math.inf)
+        self.pub = np.full(RING, -math.inf)  # when each recent state was last (re-)sent
+        self.first_pub = -math.inf           # when the latest state was first sent
         self.owner: int | None = None
         self.owner_seq = -1          # the owner's last accepted cmd seq
         self.owner_last = -math.inf  # when its last command was accepted
@@ -215,9 +216,16 @@ class RobotLink(RunControl):
         """A new state is published now: (its seq, its flags). Clears BAD_INPUT."""
         flags = self.flags()
         self.seq += 1
-        self.pub[self.seq % RING] = now
+        self.pub[self.seq % RING] = self.first_pub = now
         self.bad_since = False
         return self.seq, flags
+
+    def republish(self, now: float) -> int:
+        """The current state is re-sent now (same seq, current flags): its publication time is refreshed."""
+        self.pub[self.seq % RING] = now
+        flags = self.flags()
+        self.bad_since = False
+        return flags
 
     def flags(self) -> int:
         f = super().flags()
@@ -309,7 +317,7 @@ class RobotLink(RunControl):
         """True (and WATCHDOG_TRIPPED latched) if an owner exists and no fresh command answers a recent state."""
         fresh = self.latest is not None and now - self._published_at(self.latest[1]) <= self.watchdog
         if self.lockstep:
-            fresh = self.answered() or now - self._published_at(self.seq) <= self.watchdog
+            fresh = self.answered() or now - self.first_pub <= self.watchdog
         if not fresh and self.owner is not None and not self.wd_tripped:
             self.wd_tripped = True
             self.wd_trips += 1

@@ -256,3 +256,19 @@ def test_a_forged_high_cmd_seq_cannot_wedge_the_owner():
     s, _ = lk.publish(0.02)
     assert lk.on_cmd(cmd(4, s, [0.5, 0, 0]), 0.021) is None  # the owner's next answer is applied
     np.testing.assert_array_equal(lk.torque(0.022), [0.5, 0, 0])
+
+
+def test_a_resent_state_refreshes_its_answer_but_not_the_lockstep_watchdog():
+    lk = link()
+    s = bound(lk)
+    lk.event({"event": "pause"})
+    f = lk.republish(1.0)  # paused a long time: the state is re-sent with the current flags
+    assert f & wire.PAUSED and lk.seq == s
+    lk.event({"event": "resume"})
+    np.testing.assert_array_equal(lk.torque(1.01), [0.1, 0.2, 0.3])  # its answer is still good
+    ls = link(lockstep=True)
+    s = bound(ls)
+    s, _ = ls.publish(0.01)
+    ls.republish(0.04)
+    ls.republish(0.07)
+    assert ls.check_watchdog(0.07)  # waited 60 ms for the answer to one state

@@ -69,7 +69,7 @@ class PlantNode(_Node):
 
     def _new_plant(self, sc):
         self.sc, self.plant, self.N = sc, Plant(sc), sc.robot.N
-        self.y = self.plant.measure().copy()
+        self.y, self.pub_k = self.plant.measure().copy(), None
         if getattr(self, "rec", None) is None or self.rec.u.shape[1] != self.N - 1:
             self.rec = PeriodRecord(self.N - 1)  # kept across resets of the same robot
 
@@ -131,15 +131,21 @@ class PlantNode(_Node):
         self.say(f"reset: t = 0, new epoch {self.link.epoch:08x}, N = {sc.robot.N}, {sc.controller}"
                  + (f", set {json.dumps(changes)}" if changes else ""))
 
-    def publish(self):
+    def publish(self, again=False):
+        """A state of the current period (a new seq), or the same state again with the current flags."""
         with self.lock:
-            seq, flags = self.link.publish(time.perf_counter())
+            if again:
+                seq, flags = self.link.seq, self.link.republish(time.perf_counter())
+            else:
+                seq, flags = self.link.publish(time.perf_counter())
+                self.pub_k = (self.plant.k, self.link.epoch)
         self.buf = wire.encode_state_y(seq, self.plant.t, self.N, self.y, flags, self.with_rates, self.link.epoch)
-        self.resend()
-
-    def resend(self):
         if not (self.drop_state and self.fault_rng.random() < self.drop_state):  # injected fault: state lost
             self.state_pub.put(self.buf)
+
+    def published(self):
+        """The state of this period is out already (one state per period, however long it waits)."""
+        return self.link.seq >= self.link.seq0 and self.pub_k == (self.plant.k, self.link.epoch)
 
     def step(self, now):
         with self.lock:
@@ -172,15 +178,16 @@ class PlantNode(_Node):
         while not self.stop.is_set() and not self.done():
             self.handle_events()
             if self.link.budget(1) == 0 or not (self.link.started or self.link.lockstep):
-                self.publish()  # paused, diverged or waiting for the first command: a new state, same t
+                self.publish(again=self.published())  # paused, diverged or waiting for the first command
                 self.stop.wait(self.retransmit)
                 tick = time.perf_counter()
             elif self.link.lockstep:
-                self.publish()
+                if not self.published():
+                    self.publish()
                 self.answer.clear()
                 while not self.link.answered() and not self.events and not self.stop.is_set():
                     if not self.answer.wait(self.retransmit) and not self.link.answered():
-                        self.resend()
+                        self.publish(again=True)
                         with self.lock:
                             self.link.check_watchdog(time.perf_counter())
                 if self.link.answered() and not self.events:
