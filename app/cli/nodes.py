@@ -29,7 +29,8 @@ def add_parser(subparsers) -> None:
                    help="zero torque when no command arrived within S seconds (default 0.05)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop at robot time S (default: scenario)")
     p.add_argument("--no-rates", action="store_true", help="send only angles and head position (encoders + camera)")
-    p.add_argument("--record", metavar="FILE.npz", help="on exit, save per-period torques, flags, final state, latencies")
+    p.add_argument("--record", metavar="FILE.npz",
+                   help="on exit, save per-period torques, flags, final state, latencies")
     p.add_argument("--drop-state", type=float, default=0.0, metavar="P",
                    help="fault injection: drop each state message with probability P")
     p.add_argument("--no-torque-limit", action="store_true",

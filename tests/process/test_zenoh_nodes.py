@@ -17,7 +17,8 @@ from snakevhc.app.scenario import load_scenario
 from snakevhc.control.controller import Controller
 from snakevhc.sim.plant import Plant
 
-NEAR = ["initial.p=[-2.5, 0.0]"]  # |h(0)| = 2.25, settles in ~20 s in process
+NEAR = ["initial.p=[-2.5, 0.0]"]
+PLANT = ("plant", "paper-circle", "--no-torque-limit")  # the paper's robot has no torque limit (simulation only)  # |h(0)| = 2.25, settles in ~20 s in process
 
 
 @contextlib.contextmanager
@@ -58,7 +59,7 @@ def test_lockstep_is_bit_identical_to_the_in_process_run(tmp_path):
     ep = f"tcp/127.0.0.1:{port}"
     sc = load_scenario("paper-circle", ["noise.sigma_theta=0.02", "noise.sigma_p=0.005"])
     with nodes(tmp_path) as spawn:
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--set", "noise.sigma_theta=0.02", "--set",
+        plant = spawn("plant", *PLANT, "--set", "noise.sigma_theta=0.02", "--set",
                       "noise.sigma_p=0.005", "--lockstep", "--duration", "3", "--listen", ep, "--record", "plant.npz")
         spawn("controller", "controller", "paper-circle", "--set", "noise.sigma_theta=0.02", "--connect", ep)
         assert wait_exit(plant, 90) == 0
@@ -84,7 +85,7 @@ def test_lockstep_without_rates_estimates_them_and_converges(tmp_path):
     ep = f"tcp/127.0.0.1:{port}"
     sc = load_scenario("paper-circle", NEAR)
     with nodes(tmp_path) as spawn:
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--set", NEAR[0], "--lockstep", "--no-rates",
+        plant = spawn("plant", *PLANT, "--set", NEAR[0], "--lockstep", "--no-rates",
                       "--duration", "20", "--listen", ep, "--record", "plant.npz")
         spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep)
         assert wait_exit(plant, 120) == 0
@@ -99,7 +100,7 @@ def _realtime(tmp_path, extra_plant=(), seconds=15.0):
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     with nodes(tmp_path) as spawn:
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--set", NEAR[0], "--duration", str(seconds),
+        plant = spawn("plant", *PLANT, "--set", NEAR[0], "--duration", str(seconds),
                       "--listen", ep, "--record", "plant.npz", *extra_plant)
         ctl = spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep,
                     "--record", "ctl.npz")
@@ -139,12 +140,13 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     with nodes(tmp_path) as spawn:
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--duration", "60", "--listen", ep, "--record", "plant.npz")
+        plant = spawn("plant", *PLANT, "--duration", "60", "--listen", ep, "--record", "plant.npz")
         ctl = spawn("controller1", "controller", "paper-circle", "--connect", ep)
         obs = open_session(connect=[ep])
         try:
             flags = []
-            obs.declare_subscriber(wire.keys().state, lambda s: flags.append(wire.decode_state(s.payload.to_bytes()).flags))
+            obs.declare_subscriber(wire.keys().state,
+                                   lambda s: flags.append(wire.decode_state(s.payload.to_bytes()).flags))
             _wait(lambda: len(flags) > 1000 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 1 driving")
             time.sleep(1.0)
             t_kill = time.time()
@@ -154,7 +156,8 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
             time.sleep(1.0)
             t_restart = time.time()
             spawn("controller2", "controller", "paper-circle", "--connect", ep)
-            _wait(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 2 driving")
+            _wait(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60,
+                  "controller 2 driving")
             t_driving = time.time()
             time.sleep(1.5)
         finally:
@@ -192,7 +195,7 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
     ep = f"tcp/127.0.0.1:{port}"
     k = wire.keys()
     with nodes(tmp_path) as spawn:
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--set", "robot.u_max=1.0", "--duration", "60",
+        plant = spawn("plant", *PLANT, "--set", "robot.u_max=1.0", "--duration", "60",
                       "--listen", ep, "--record", "plant.npz")
         ctl = spawn("controller", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "5")
         s = open_session(connect=[ep])
@@ -269,10 +272,11 @@ def test_plant_and_controller_through_a_router_with_an_observer(tmp_path):
         obs = open_session(connect=[ep])
         try:
             tele = []
-            obs.declare_subscriber(wire.keys().telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
+            obs.declare_subscriber(wire.keys().telemetry,
+                                   lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
             _wait(lambda: list(obs.liveliness().get(wire.keys().alive_controller, timeout=0.5)), 60,
                   "the controller's liveliness token through the router")
-            plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--lockstep", "--duration", "2", "--connect", ep,
+            plant = spawn("plant", *PLANT, "--lockstep", "--duration", "2", "--connect", ep,
                           "--record", "plant.npz")
             assert wait_exit(plant, 90) == 0
         finally:

@@ -9,9 +9,9 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from support.procs import ProcessGroup, free_port
 
 from snakevhc.app.link import wire
-from support.procs import ProcessGroup, free_port
 from snakevhc.app.link.zenoh.session import PASSWORD_ENV, SessionError, open_session
 
 USERS = {"plant": "plant-pw-1", "controller": "ctl-pw-2", "observer": "obs-pw-3"}

@@ -199,7 +199,8 @@ class LiveLoop:
             vals = dict(zip(wire.TELEMETRY_FIELDS, row[1:]))
             y, N = self._y, sim.N
             vals["v_n"] = -math.sin(y[N - 1]) * y[2 * N + 2] + math.cos(y[N - 1]) * y[2 * N + 3]
-            self.pubs["telemetry"].put(wire.encode_telemetry(wire.TelemetryMsg(self.seq, row[0], vals, 0, self.rc.epoch)))
+            msg = wire.TelemetryMsg(self.seq, row[0], vals, 0, self.rc.epoch)
+            self.pubs["telemetry"].put(wire.encode_telemetry(msg))
         if status:
             rc = self.rc
             self.pubs["status"].put(wire.encode_status(self.keys.robot, dict(

@@ -58,9 +58,11 @@ class PlantNode(_Node):
         Plant(scenario).apply(np.zeros(scenario.robot.N - 1))  # compile the kernels before the clock starts
         self.link = RobotLink(scenario.robot.N - 1, scenario.robot.u_max, watchdog, lockstep, handover, paused=paused)
         self.lock, self.answer = threading.Lock(), threading.Event()
-        self.events, self.limit, self.stats = collections.deque(maxlen=256), LogLimiter(report_every or 5.0), LinkStats()
+        self.events, self.stats = collections.deque(maxlen=256), LinkStats()
+        self.limit = LogLimiter(report_every or 5.0)
         self._new_plant(scenario)
-        self.state_pub, self.status_pub = _publisher(session, self.keys.state), session.declare_publisher(self.keys.status)
+        self.state_pub = _publisher(session, self.keys.state)
+        self.status_pub = session.declare_publisher(self.keys.status)
         self.cmd_sub = session.declare_subscriber(self.keys.cmd, zenoh.handlers.FifoChannel(1024))
         self.ev_sub = session.declare_subscriber(self.keys.events, self._on_event)
         self.token = session.liveliness().declare_token(self.keys.alive_plant)
@@ -103,7 +105,7 @@ class PlantNode(_Node):
             ev = self.events.popleft()
             with self.lock:
                 act = self.link.event(ev)
-            self.say(f"event {ev['event']}")
+            self.say(f"event {ev['event']}", "event-" + ev["event"])
             if act and act[0] == "reset":
                 self.reset(act[1], act[2])
             elif act and act[0] == "release":
@@ -201,6 +203,8 @@ class PlantNode(_Node):
                     tick = now
                 self.step(now)
                 self.publish()
+        if self.done() and not self.published():
+            self.publish()  # the state at the end of the run
         self.stop.set()
 
     def _rx_loop(self):
@@ -237,8 +241,8 @@ class PlantNode(_Node):
             st = dict(self.stats.summary(), drops=self.link.drops, watchdog_trips=self.link.wd_trips, **{
                 k: self.link.drops[k] for k in ("bad", "stale", "duplicate", "foreign")})
             if self.record_path:
-                self.rec.save(self.record_path, x=self.plant.x, latency=self.stats.lat[:min(self.stats.n_lat, LAT_RING)],
-                              stats=json.dumps(st))
+                lat = self.stats.lat[:min(self.stats.n_lat, LAT_RING)]
+                self.rec.save(self.record_path, x=self.plant.x, latency=lat, stats=json.dumps(st))
             self.say(f"stopped: {st['periods']} periods, latency p50 {st['latency_ms_p50']:.3f} ms p99 "
                      f"{st['latency_ms_p99']:.3f} ms, missed {st['missed']}, drops {json.dumps(self.link.drops)}, "
                      f"watchdog trips {self.link.wd_trips}")
