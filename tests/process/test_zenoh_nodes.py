@@ -18,7 +18,7 @@ from snakevhc.control.controller import Controller
 from snakevhc.sim.plant import Plant
 
 NEAR = ["initial.p=[-2.5, 0.0]"]
-PLANT = ("plant", "paper-circle", "--no-torque-limit")  # the paper's robot has no torque limit (simulation only)  # |h(0)| = 2.25, settles in ~20 s in process
+PLANT = ("plant", "paper-circle", "--no-torque-limit")  # the paper's robot: no torque limit (simulation)
 
 
 @contextlib.contextmanager
