@@ -6,11 +6,11 @@ a 32-byte header then an array of float64 starting at byte 32 (8-byte aligned).
     offset size type  field
     0      2    bytes magic b"SV"
     2      1    u8    schema version (SCHEMA_VERSION)
-    3      1    u8    message type: 1 state, 2 cmd, 3 telemetry
+    3      1    u8    message type: 1 state, 2 cmd, 3 telemetry, 4 history
     4      2    u16   n: joints (N - 1) for state and cmd, field count for telemetry
     6      2    u16   flags (state: STATE_* bits; cmd / telemetry: CTRL_* bits)
     8      4    u32   epoch: random id of the sender's run (a new id means seq restarts)
-    12     4    u32   reserved, 0
+    12     4    u32   reserved: must be 0 (decoders refuse anything else)
     16     8    u64   seq: sequence number, +1 per message within an epoch
     24     8    f64   t: sender's clock [s] (robot time for state, controller time otherwise)
     32     ...  f64[] payload
@@ -19,11 +19,15 @@ state payload: phi (n), theta_N, x_N, y_N, and when flags has HAS_RATES also phi
 theta_N_dot, x_N_dot, y_N_dot: exactly the measurement vector y of ``Plant.measure()``.
 cmd payload: u64 state_seq (the state it answers) at byte 32, then u (n) joint torques [N m].
 telemetry payload: the values of TELEMETRY_FIELDS, in that order.
+history payload: m rows of (t, TELEMETRY_FIELDS...) in robot time (see encode_history).
+status: a JSON report of the robot at ~STATUS_HZ (see encode_status).
 
 Events are UTF-8 JSON objects {"v": 1, "event": NAME, ...} with NAME one of reset, pause,
-resume, estop, step, set ({"values": {"noise": {<[noise] table>}}}: the controller forwards
-sensor-noise changes to a simulated robot). Decoders raise WireError on anything malformed
-and never return non-finite state or torques.
+resume, estop, step ({"n": periods}), set ({"values": {"noise": {<[noise] table>}}}: the
+controller forwards sensor-noise changes to a simulated robot), release ({"epoch": E}: the
+owning controller gives the robot up); reset may carry "set" (scenario keys, robot.N and
+controller included) and "paused". The robot's rules are in app.link.robot. Decoders raise
+WireError on anything malformed and never return non-finite state or torques.
 """
 from __future__ import annotations
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
-from snakevhc.app.link.robot import RunControl
+from snakevhc.app.link.robot import DROP_REASONS, RunControl
 from snakevhc.app.link.zenoh.session import add_session_args, session_from_args
 from snakevhc.app.runtime.engine import REC, STATUS_OK, STATUS_TEXT
 from snakevhc.app.runtime.simulation import Simulation
@@ -205,8 +205,10 @@ class LiveLoop:
             rc = self.rc
             self.pubs["status"].put(wire.encode_status(self.keys.robot, dict(
                 t=sim.t, epoch=rc.epoch, seq=self.seq, flags=wire.flag_names(flags), flag_bits=flags, owner=None,
+                owner_alive=None, drops=dict.fromkeys(DROP_REASONS, 0), last_drop={"reason": "", "detail": ""},
+                watchdog={"tripped": False, "timeout_s": None, "trips": 0}, started=True,
                 periods=rc.periods, steps_left=rc.steps_left, diverged=rc.diverged, mode="local", scale=self.scale,
-                saturation={"saturated": rc.saturated, "u_max": sim.scenario.robot.u_max})))
+                saturation={"saturated": rc.saturated, "u_max": sim.scenario.robot.u_max, "periods": None})))
 
     def run(self):
         """Loop until stop(): periods to track wall time x scale, events between chunks."""
