@@ -55,6 +55,12 @@ class RunResult:
         return self.records[:, REC[name]]
 
 
+def add_records(metrics: StreamingMetrics, rec: np.ndarray, path) -> None:
+    """Feed engine records to streaming metrics: true h, applied torques, distance to ``path``."""
+    metrics.add_chunk(rec[:, REC["t"]], rec[:, REC["h_true"]], rec[:, REC["u_norm"]], rec[:, REC["u_absmax"]],
+                      path.distance(rec[:, [REC["px"], REC["py"]]]))
+
+
 class Simulation:
     """Plant and controller in one process, advanced by the compiled period."""
 
@@ -167,8 +173,7 @@ class Simulation:
             if not len(r):
                 break
             done += len(r)
-            metrics.add_chunk(r[:, REC["t"]], r[:, REC["h_true"]], r[:, REC["u_norm"]], r[:, REC["u_absmax"]],
-                              sc.path.distance(r[:, [REC["px"], REC["py"]]]))
+            add_records(metrics, r, sc.path)
             if end_at is None:
                 ep = np.nonzero(r[:, REC["end_passed"]] > 0)[0]
                 if len(ep):
