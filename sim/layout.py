@@ -73,6 +73,12 @@ def state_rates(x, N):
     return x[N + 2:2 * N + 4]
 
 
+def measurement_layout(N: int) -> dict:
+    """Where each reading sits in a measurement y (sim.sensors): slices, or an index for a scalar."""
+    return {"phi": slice(0, N - 1), "theta_N": N - 1, "head": slice(N, N + 2),
+            "phi_dot": slice(N + 2, 2 * N + 1), "theta_N_dot": 2 * N + 1, "head_dot": slice(2 * N + 2, 2 * N + 4)}
+
+
 def meas_config(y, N):
     """View of the configuration readings [phi (N-1), theta_N, head (2)] in a measurement y."""
     return y[0:N + 2]

@@ -36,7 +36,7 @@ def _pair(tmp: Path, plant_args, seconds_timeout: float):
     extra = ["--rt-priority", rt] if rt else []
     cli = [sys.executable, "-m", "snakevhc.app.cli"]
     logs = [open(tmp / "plant.log", "w"), open(tmp / "controller.log", "w")]
-    plant = subprocess.Popen(cli + ["plant", "paper-circle", "--listen", ep, "--record", str(tmp / "plant.npz"),
+    plant = subprocess.Popen(cli + ["plant", "paper-circle", "--no-torque-limit", "--listen", ep, "--record", str(tmp / "plant.npz"),
                                     *plant_args, *extra], stdout=logs[0], stderr=logs[0])
     ctl = subprocess.Popen(cli + ["controller", "paper-circle", "--connect", ep, "--record", str(tmp / "ctl.npz"),
                                   *extra], stdout=logs[1], stderr=logs[1])

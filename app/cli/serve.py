@@ -195,6 +195,6 @@ def node_commands(args, endpoint, overrides):
     common = [args.scenario, "--robot", args.robot, *overrides]
     timing = ["--lockstep"] if args.sim_mode == "nodes-lockstep" else ["--realtime"]
     return [
-        ["snakevhc.app.cli", "plant", *common, *timing, "--listen", endpoint],
+        ["snakevhc.app.cli", "plant", *common, *timing, "--no-torque-limit", "--listen", endpoint],
         ["snakevhc.app.cli", "controller", *common, "--connect", endpoint],
     ]

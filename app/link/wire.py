@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from snakevhc.sim.layout import measurement_layout, measurement_size
+
 SCHEMA_VERSION = 1
 MAGIC = b"SV"
 TYPE_STATE, TYPE_CMD, TYPE_TELEMETRY, TYPE_HISTORY = 1, 2, 3, 4
@@ -374,26 +376,21 @@ def state_from_measurement(seq: int, t: float, N: int, y, flags: int = 0, with_r
                            epoch: int = 0) -> StateMsg:
     """A StateMsg from Plant.measure()'s y = [phi, theta_N, x_N, y_N, phi_dot, theta_N_dot, x_N_dot, y_N_dot]."""
     y = np.asarray(y, float)
-    n = N - 1
-    rates = (y[N + 2:N + 2 + n].copy(), float(y[2 * N + 1]), y[2 * N + 2:2 * N + 4].copy()) if with_rates else None
-    return StateMsg(seq=seq, t=t, phi=y[:n].copy(), theta_N=float(y[n]), head=y[N:N + 2].copy(), rates=rates,
-                    flags=int(flags), epoch=epoch)
+    L = measurement_layout(N)
+    rates = ((y[L["phi_dot"]].copy(), float(y[L["theta_N_dot"]]), y[L["head_dot"]].copy()) if with_rates else None)
+    return StateMsg(seq=seq, t=t, phi=y[L["phi"]].copy(), theta_N=float(y[L["theta_N"]]), head=y[L["head"]].copy(),
+                    rates=rates, flags=int(flags), epoch=epoch)
 
 
 def measurement_from_state(msg: StateMsg):
     """(y, has_rates): the measurement vector (rates zero when the robot sent none)."""
-    n = len(msg.phi)
-    N = n + 1
-    y = np.zeros(2 * N + 4)
-    y[:n] = msg.phi
-    y[n] = msg.theta_N
-    y[N:N + 2] = msg.head
+    N = len(msg.phi) + 1
+    L = measurement_layout(N)
+    y = np.zeros(measurement_size(N))
+    y[L["phi"]], y[L["theta_N"]], y[L["head"]] = msg.phi, msg.theta_N, msg.head
     if msg.rates is None:
         return y, False
-    phid, thd, hd = msg.rates
-    y[N + 2:N + 2 + n] = phid
-    y[2 * N + 1] = thd
-    y[2 * N + 2:2 * N + 4] = hd
+    y[L["phi_dot"]], y[L["theta_N_dot"]], y[L["head_dot"]] = msg.rates
     return y, True
 
 

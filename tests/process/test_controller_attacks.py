@@ -42,7 +42,7 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
     group = ProcessGroup(tmp_path, tail=3000)
     spawn = group.spawn
     try:
-        plant = spawn("plant", "plant", "paper-circle", "--duration", "120", "--listen", ep,
+        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--duration", "120", "--listen", ep,
                       "--watchdog", str(WATCHDOG), "--record", "plant.npz")
         obs = open_session(connect=[ep])
         states, tele = [], []

@@ -55,7 +55,7 @@ def test_record_attaches_to_a_robot_and_keeps_what_the_bus_carries(tmp_path, cap
         # a router in the middle, so controller and recorder stay connected after the plant's run ends
         router = g.spawn("router", "router", "--listen", ep)
         _wait_line(router, "listening", 60)
-        plant = g.spawn("plant", "plant", "paper-circle", *SET, "--robot", "r1", "--lockstep",
+        plant = g.spawn("plant", "plant", "paper-circle", "--no-torque-limit", *SET, "--robot", "r1", "--lockstep",
                         "--duration", str(PERIODS / 1000), "--connect", ep)
         rec = g.spawn("record", "record", "--robot", "r1", "--connect", ep, "-o", str(out),
                       "--duration", "300", "--params-every", "0.2")

@@ -194,8 +194,7 @@ RAW_INDEX = [
 ]
 # modules other parts still have to convert (the test fails when one of them becomes clean,
 # so this list only shrinks)
-NOT_YET = {"app/link/wire.py", "app/link/zenoh/local.py", "app/link/zenoh/plant.py", "app/dashboard/ui.py",
-           "app/dashboard/observer.py"}
+NOT_YET = {"app/dashboard/ui.py", "app/dashboard/observer.py"}
 
 
 def _raw_index_lines():

@@ -170,10 +170,8 @@ class LiveLoop:
                                                              self.rc.epoch, flags))
         if self.last is not None:
             row = telemetry_rows(self.last[None, :], m, self.seq)[0]
-            vals = dict(zip(wire.TELEMETRY_FIELDS, row[1:]))
-            y, N = self._y, sim.N
-            vals["v_n"] = -math.sin(y[N - 1]) * y[2 * N + 2] + math.cos(y[N - 1]) * y[2 * N + 3]
-            msg = wire.TelemetryMsg(self.seq, row[0], vals, 0, self.rc.epoch)
+            t, *values = row
+            msg = wire.TelemetryMsg(self.seq, t, dict(zip(wire.TELEMETRY_FIELDS, values)), 0, self.rc.epoch)
             self.pubs["telemetry"].put(wire.encode_telemetry(msg))
         if status:
             rc = self.rc

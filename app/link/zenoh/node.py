@@ -88,8 +88,7 @@ class PeriodRecord:
         if self.n == len(self.scal):
             self.scal = np.concatenate([self.scal, np.zeros_like(self.scal)])
             self.u = np.concatenate([self.u, np.zeros_like(self.u)])
-        r = self.scal[self.n]
-        r[0], r[1], r[2], r[3], r[4], r[5] = wall, t, seq, flags, epoch, late
+        self.scal[self.n] = (wall, t, seq, flags, epoch, late)
         self.u[self.n] = u
         self.n += 1
 
