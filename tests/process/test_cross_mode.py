@@ -17,8 +17,9 @@ from support.procs import ProcessGroup, free_port
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.zenoh.local import telemetry_rows
-from snakevhc.app.runtime.engine import REC, STATUS_OK
+from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation, finish
+from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import from_dict, load_raw
 from snakevhc.control.metrics import compute_metrics
 from snakevhc.sim.plant import Plant

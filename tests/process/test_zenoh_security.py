@@ -107,8 +107,8 @@ def test_only_the_controller_identity_can_drive_the_robot(secure_dir):
     d = secure_dir
     k = wire.keys()
     with secure_router(d) as (ep, spawn):
-        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--duration", "60", "--record", "plant.npz",
-                      "--zenoh-config", "plant-secure.json5", "--connect", ep)
+        plant = spawn("plant", "plant", "paper-circle", "--no-torque-limit", "--duration", "60",
+                      "--record", "plant.npz", "--zenoh-config", "plant-secure.json5", "--connect", ep)
         obs = session(d, "observer-secure.json5", ep)
         try:
             states, tele = [], []
