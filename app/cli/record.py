@@ -7,6 +7,7 @@ import sys
 import threading
 import time
 
+from snakevhc.app.cli import validate as v
 from snakevhc.app.link.zenoh import session as zsession
 
 EXIT_DIFFERS = 1
@@ -17,7 +18,8 @@ def add_parser(subparsers) -> None:
     r = subparsers.add_parser("record", help="record a robot on the Zenoh bus (state, cmd, telemetry, events, "
                                              "params) to an MCAP file")
     r.add_argument("--robot", default="sim", help="robot id (snakevhc/<robot>/...; default sim)")
-    r.add_argument("-o", "--out", required=True, metavar="FILE.mcap", help="the recording to write")
+    r.add_argument("-o", "--out", required=True, metavar="FILE.mcap", type=v.output_file(".mcap"),
+                   help="the recording to write")
     r.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds of wall time (default: until Ctrl-C / SIGTERM)")
     r.add_argument("--until-gone", action="store_true",

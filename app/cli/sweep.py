@@ -6,6 +6,7 @@ import math
 import sys
 import time
 
+from snakevhc.app.cli import validate as v
 from snakevhc.app.cli.run import ProgressBar
 from snakevhc.app.scenario import ScenarioError
 from snakevhc.app.sweep.grid import SweepError, grid_points, parse_grid, parse_perturb, parse_range
@@ -23,7 +24,7 @@ def _common(p) -> None:
                         "every point runs on every case")
     p.add_argument("--duration", type=float, default=None, metavar="T",
                    help="robot seconds per run (the metric window becomes its second half)")
-    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786", type=v.scheduler_address,
                    help="attach to a running Dask scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local cluster: worker processes (default: one per core)")
@@ -35,8 +36,10 @@ def add_parser(sub) -> None:
     _common(sw)
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=LO:HI:N|KEY=a,b,c", required=True,
                     help="a swept key, e.g. gains.K_tran=0.2:1.2:6 (repeatable)")
-    sw.add_argument("--out", metavar="FILE.csv|FILE.json", help="write the table")
-    sw.add_argument("--heatmap", metavar="FILE.png", help="heat map of --metric over the first two --grid keys")
+    sw.add_argument("--out", metavar="FILE.csv|FILE.json", type=v.output_file(".csv", ".json"),
+                    help="write the table")
+    sw.add_argument("--heatmap", metavar="FILE.png", type=v.output_file(".png"),
+                    help="heat map of --metric over the first two --grid keys")
     sw.add_argument("--metric", default="P1", choices=METRICS, help="heat map metric (default P1)")
     sw.add_argument("--stat", default="mean", choices=("mean", "worst"), help="over seeds/perturbations")
     sw.add_argument("--serial", action="store_true", help="run in this process, without Dask")
@@ -57,8 +60,10 @@ def add_parser(sub) -> None:
                     help="prune runs whose |h| after this fraction of the run is still above max(|h| after "
                          "the first 5 s, --prune-h) (default 0.5; 'inf' disables)")
     tu.add_argument("--prune-h", type=float, default=0.5, metavar="H", help="the |h| floor of the rule (default 0.5)")
-    tu.add_argument("--out", metavar="FILE.json", help="write every trial and the front")
-    tu.add_argument("--plot", metavar="FILE.png", help="plot the trials and the Pareto front")
+    tu.add_argument("--out", metavar="FILE.json", type=v.output_file(".json"),
+                    help="write every trial and the front")
+    tu.add_argument("--plot", metavar="FILE.png", type=v.output_file(".png"),
+                    help="plot the trials and the Pareto front")
     tu.add_argument("--json", action="store_true", help="print the result as JSON")
     tu.set_defaults(func=cmd_tune)
 

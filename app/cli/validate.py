@@ -120,12 +120,18 @@ def robot_id(text: str) -> str:
     return text
 
 
-def out_file(text: str) -> str:
-    """An output file FILE.npz, FILE.csv or FILE.mcap whose folder exists and is writable (checked before a run)."""
-    if not text.endswith((".npz", ".csv", ".mcap")):
-        raise argparse.ArgumentTypeError(f"must end in .npz, .csv or .mcap, got {text!r}")
-    check_writable(text)
-    return text
+def output_file(*suffixes: str):
+    """An argparse type: a file ending in one of ``suffixes`` whose folder exists and is writable."""
+    def check(text: str) -> str:
+        if not text.endswith(suffixes):
+            raise argparse.ArgumentTypeError(f"must end in {' or '.join(suffixes)}, got {text!r}")
+        check_writable(text)
+        return text
+    check.__name__ = "output file"
+    return check
+
+
+out_file = output_file(".npz", ".csv", ".mcap")  # run --out: checked before the run
 
 
 def check_writable(path: str) -> None:
@@ -137,6 +143,14 @@ def check_writable(path: str) -> None:
         raise argparse.ArgumentTypeError(f"{path} is a folder")
     if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise argparse.ArgumentTypeError(f"cannot write {path} (permission denied)")
+
+
+def scheduler_address(text: str) -> str:
+    """A Dask scheduler address ``tcp://HOST:PORT`` (or tls://, inproc://)."""
+    m = re.match(r"^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d+)$", text)
+    if not (m and 0 < int(m.group(3)) < 65536) and not text.startswith("inproc://"):
+        raise argparse.ArgumentTypeError(f"must look like tcp://HOST:8786, got {text!r}")
+    return text
 
 
 # ---- Zenoh endpoints ------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import math
 import os
 import time
 
+from snakevhc.app.sweep.grid import SweepError
 from snakevhc.app.sweep.tasks import METRICS, Task, run_task, warm_up
 
 
@@ -28,7 +29,10 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, quiet:
     from distributed import Client, LocalCluster
     level = logging.ERROR if quiet else logging.WARNING
     if scheduler:
-        client = Client(scheduler, timeout="20s")
+        try:
+            client = Client(scheduler, timeout="20s")
+        except OSError as exc:  # nothing answers there: a user error, not a crash
+            raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
         try:
             yield client
         finally:

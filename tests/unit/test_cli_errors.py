@@ -52,6 +52,23 @@ BAD_INPUT = {
         ["paper-circle", "--zenoh-config", "/nonexistent/z.json5"],
     ],
     "router": [["--listen", "garbage"], ["--listen", "tcp/:7447"], ["--connect", "udp/host:port"], ["--bogus"]],
+    "sweep": [
+        [], ["nosuch", "--grid", "gains.K_tran=0.2:1:3"], ["paper-circle", "--grid", "gains.K_tran=a:b:3"],
+        ["paper-circle", "--grid", "K_tran"], ["paper-circle", "--grid", "gains.K_tran=0.2:1.2:3", "--seeds", "0"],
+        ["paper-circle", "--grid", "gains.K_tran=0.2:1.2:3", "--out", "/nonexistent/x.csv"],
+        ["paper-circle", "--grid", "gains.K_tran=0.2:1.2:3", "--heatmap", "x.jpg"],
+        ["paper-circle", "--grid", "gains.K_tran=0.2:1.2:3", "--scheduler", "garbage"],
+    ],
+    "tune": [
+        ["paper-circle", "--vary", "gains.K_tran=1"], ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--objective", "x"],
+        ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--trials", "0"],
+        ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--constraint", "P3"],
+        ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--out", "/nonexistent/x.json"],
+    ],
+    "record": [["--robot", "x/y", "-o", "x.mcap"], ["-o", "/nonexistent/x.mcap"], ["-o", "x.txt"],
+               ["--connect", "garbage", "-o", "x.mcap"], []],
+    "resim": [["/nonexistent.mcap"], ["{bad_toml}"], []],
+    "replay": [["/nonexistent.mcap"], ["{bad_toml}"], ["x.mcap", "--speed", "-1"]],
 }
 
 
