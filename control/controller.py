@@ -144,18 +144,21 @@ class Controller:
         """Torques u (a new N-1 array) and telemetry (dict by field name) for y measured at t.
 
         The compensators advance by ``step_dt(t, t_prev, T)`` (``dt_last``); with hold=True
-        the command and telemetry are computed without advancing them (e-stop, pause).
+        the command and telemetry are computed without advancing them (e-stop, pause), and the
+        next step advances by the time since the last step that did advance them.
         """
         sc = self.scenario
         dt = step_dt(t, self.t_prev, sc.control_period)
+        t_prev = self.t_prev
         self.t_prev = float(t)
         self.dt_last = dt
         reconstruct(self.N, self.l_ctrl, np.asarray(y, float), self.th, self.thd, self.p, self.pdot)
         cs0 = self.cs.copy()
         controller_step(self.ctrl_id, self.cp, self.th, self.thd, self.p, self.pdot, self.cs, float(t), dt,
                         sc.path.kind, self.pdata, self.hint, self.u, self.tele, self.ws)
-        if hold:
+        if hold:  # nothing advances: neither the compensators nor the time they were last advanced at
             self.cs[:] = cs0
+            self.t_prev = t_prev
         return self.u.copy(), self.telemetry()
 
     def telemetry(self) -> dict:

@@ -22,7 +22,9 @@
 - Unusable states are answered (REFUSE) with zero torque and ``wire.CTRL_UNUSABLE``: a state
   flagged DIVERGED, a state of the bound run whose payload is malformed (wrong joint count,
   non-finite values: it does not advance the track), a controller output that is not finite.
-- States flagged PAUSED, ESTOP or DIVERGED are computed with ``hold`` (compensators frozen).
+- States flagged ESTOP or DIVERGED are computed with ``hold`` (compensators frozen). A PAUSED state is
+  the state of the next period the robot will run, answered once (its re-sends get the cached
+  command), so the compensators advance once for it, as the compiled engine does.
 """
 from __future__ import annotations
 
@@ -39,7 +41,7 @@ RESYNC_STATES = 5      # consistent states a new track needs ...
 RESYNC_SILENCE = 0.25  # ... after the bound track has been silent this long [s of receipt time]
 MAX_GAP = 100_000      # largest seq gap (states lost on the way) still taken as the same track
 TIME_TOL = 1e-9        # robot time may repeat (paused, re-sent) but not go back
-HOLD_FLAGS = wire.ESTOP | wire.PAUSED | wire.DIVERGED
+HOLD_FLAGS = wire.ESTOP | wire.DIVERGED
 COUNTERS = ("bad", "malformed", "foreign", "stale", "duplicate", "jump", "refused", "resync", "new_run", "lost")
 
 
@@ -117,8 +119,8 @@ class ControllerLink:
         elif seq == self.seq:
             if not usable:
                 return self._refuse("malformed")
-            self.counts["duplicate"] += 1
             self.heard = now  # the bound run is talking (a paused or lockstep robot re-sends)
+            self.counts["duplicate"] += 1
             return Verdict(RESEND, "duplicate") if self.cached is not None else Verdict(DROP, "duplicate")
         else:
             dseq, dt = seq - self.seq, t - self.t

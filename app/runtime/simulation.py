@@ -198,8 +198,7 @@ def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: floa
     """A RunResult with the metrics of records already in memory (None if there are none)."""
     m = StreamingMetrics(sc.window)
     if len(rec):
-        m.add_chunk(rec[:, REC["t"]], rec[:, REC["h_true"]], rec[:, REC["u_norm"]], rec[:, REC["u_absmax"]],
-                    sc.path.distance(rec[:, [REC["px"], REC["py"]]]))
+        add_records(m, rec, sc.path)
     return RunResult(sc, rec, status, t_stop, wall, m.metrics())
 
 

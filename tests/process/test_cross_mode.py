@@ -21,7 +21,6 @@ from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation, finish
 from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import from_dict, load_raw
-from snakevhc.control.metrics import compute_metrics
 from snakevhc.sim.plant import Plant
 from snakevhc.sim.sensors import measure_np
 
@@ -76,11 +75,7 @@ def reference(sc, script):
             sim.reset(sc)
             rows, estop = [], False
     rec = np.concatenate(rows) if rows else np.zeros((0, len(REC)))
-    res = finish(sc, rec, sim.status, sim.t, 0.0)
-    if len(rec):  # the contract's window (window_start, else half the duration), also for a run paused early
-        c = {k: rec[:, REC[k]] for k in ("t", "h", "u_norm", "u_absmax")}
-        res.metrics = compute_metrics(c["t"], c["h"], c["u_norm"], c["u_absmax"],
-                                      sc.path.distance(rec[:, [REC["px"], REC["py"]]]), sc.window)
+    res = finish(sc, rec, sim.status, sim.t, 0.0)  # metrics of the true h over the scenario's window
     return sim, rec, res, flags
 
 

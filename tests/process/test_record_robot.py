@@ -75,9 +75,10 @@ def test_record_attaches_to_a_robot_and_keeps_what_the_bus_carries(tmp_path, cap
     for name in ("state", "cmd", "telemetry", "scenario", "alive"):
         assert r.channels[name].topic == f"/snakevhc/r1/{name}" and r.count(name) > 0, name
     states = list(iter_messages(out, "state"))
-    seqs = sorted({m["seq"] for m in states})
-    # every state of the run reached the recorder (lockstep re-sends may add duplicates)
-    assert seqs == list(range(1, PERIODS + 1)), (len(seqs), seqs[:3], seqs[-3:])
+    # every state of the run reached the recorder (lockstep re-sends may add duplicates), and the
+    # final state the plant publishes when its run ends
+    assert sorted({m["seq"] for m in states}) == list(range(1, PERIODS + 2))
+    seqs = list(range(1, PERIODS + 1))
     # and each is bit for bit the measurement of the same period in process
     sc = load_scenario("paper-circle", ["noise.sigma_theta=0.01"])
     _, ys, _ = Simulation(sc).advance_captured(PERIODS)

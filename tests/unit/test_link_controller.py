@@ -16,6 +16,8 @@ from snakevhc.app.link.controller_side import (
 )
 from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.scenario import load_scenario
+from snakevhc.control.controller import Controller
+from snakevhc.sim.plant import Plant
 
 T = 1e-3
 
@@ -148,12 +150,27 @@ def test_unusable_states_are_answered_with_zero_torque_and_malformed_ones_do_not
     assert link.offer(1, 0.0, 0, 55, usable=False).action == DROP  # malformed first state of a run: foreign
 
 
-@pytest.mark.parametrize("flag", [wire.PAUSED, wire.ESTOP])
-def test_paused_or_stopped_robot_states_are_answered_with_hold(flag):
+def test_e_stopped_states_are_answered_with_hold_paused_ones_advance_once():
     link = ControllerLink(10, T)
     feed(link, [1])
-    v = link.offer(2, 2 * T, flag, 7)
+    v = link.offer(2, 2 * T, wire.ESTOP, 7)
     assert v.action == ANSWER and v.hold
+    # a paused robot's state is the one of the next period it runs: answered once, advancing
+    v = link.offer(3, 3 * T, wire.PAUSED, 7)
+    assert v.action == ANSWER and not v.hold
+    link.remember(b"cmd")
+    assert link.offer(3, 3 * T, wire.PAUSED, 7).action == RESEND
+
+
+def test_a_held_step_does_not_move_the_controllers_clock():
+    sc = load_scenario("paper-circle", ["duration=1"])
+    c, y = Controller(sc), Plant(sc).measure()
+    c.step(y, 0.0)
+    cs = c.cs.copy()
+    c.step(y, T, hold=True)  # paused on period 1
+    assert np.array_equal(c.cs, cs) and c.t_prev == 0.0
+    c.step(y, T)  # released: advances by one period
+    assert c.dt_last == T
 
 
 def test_safe_torque():

@@ -8,7 +8,6 @@ CTRL_UNUSABLE, estimates rates when the robot sends none, serves `params` and pu
 """
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import threading
@@ -50,12 +49,12 @@ class ControllerNode:
         self.stop, self.lock, self.announces = threading.Event(), threading.Lock(), []
         self.log = RateLimitedLog(self.say, interval=report_every or 5.0)
         Controller(scenario).step(Plant(scenario).measure(), 0.0)  # compile the kernels before the first state
-        self._hold = "hold" in inspect.signature(Controller.step).parameters
         self.epoch, self.seq, self.tseq = zs.new_epoch(), 0, 0
         self.tokens = claim(session, self.keys, self.epoch, wait, self.say, self.stop)
         self.link, self.lat = ControllerLink(self.N, scenario.control_period), LatencyRing()
         self.dec, self.enc, self.zero = wire.StateDecoder(self.N), wire.CmdEncoder(self.N - 1), np.zeros(self.N - 1)
         self.last_rx, self.is_stale, self.last_tele, self.last_latency = None, False, {}, math.nan
+        self.unpublished = None  # (telemetry, has_rates) of the last answered state, not published yet
         events = session.declare_publisher(self.keys.events)
         self.live = LiveScenario(scenario, lambda noise: events.put(wire.encode_event("set", values={"noise": noise})))
         self.sc, self.params = scenario, ParamsService(self.live.current, self.live.propose)
@@ -96,6 +95,7 @@ class ControllerNode:
     def _restart(self):
         self.sc = self.live.take() or self.sc
         self.ctrl, self.metrics, self.rate_state = Controller(self.sc), running_metrics(self.sc), None
+        self.ran = None  # (t, h, u_norm, u_absmax, dist) of the last answered state, counted when it has run
 
     def loop(self):
         threading.Thread(target=self._monitor, daemon=True).start()
@@ -125,7 +125,10 @@ class ControllerNode:
                                         f"{link.epoch or 0:08x} at seq {link.seq}): {link.counts[v.reason]} so far")
             return
         if v.action == RESEND:
-            return self.cmd_pub.put(link.cached)
+            self.cmd_pub.put(link.cached)
+            if self.unpublished is not None:  # the robot waits (paused, lockstep): telemetry up to date
+                self.publish_telemetry(*self.unpublished)
+            return
         if v.new_run:
             self._restart()
             self.say(f"bound to robot run {epoch:08x} at seq {seq}")
@@ -142,16 +145,20 @@ class ControllerNode:
         y = self.dec.y
         if not has_rates:
             self.rate_state = fill_rates(self.rate_filter, self.rate_state, t, y, self.N)
-        u, tele = self.ctrl.step(y, t, hold=v.hold) if self._hold else self.ctrl.step(y, t)
+        u, tele = self.ctrl.step(y, t, hold=v.hold)
         u, ok = safe_torque(u, self.sc.robot.u_max)
         if not ok:
             link.refuse_output()
             return self._refuse(seq, "nonfinite_output", "the controller's torques were not finite", t_rx)
         self._send(seq, u, 0 if has_rates else wire.CTRL_ESTIMATED_RATES, t_rx)
         un, ua = float(np.sqrt(u @ u)), float(np.abs(u).max())
-        self.metrics.add(t, tele["h"], un, ua, math.nan)
+        # P1-P4 count the periods the robot ran: this state's sample once the next state shows it ran
+        if self.ran is not None:
+            self.metrics.add(*self.ran)
+        self.ran = (t, tele["h"], 0.0, 0.0, math.nan) if v.hold else (t, tele["h"], un, ua, math.nan)
+        self.unpublished = (dict(tele, u_norm=un, u_absmax=ua, theta_N=float(y[self.N - 1])), has_rates)
         if self.seq % self.telemetry_every == 0:
-            self.publish_telemetry(dict(tele, u_norm=un, u_absmax=ua, theta_N=float(y[self.N - 1])), has_rates)
+            self.publish_telemetry(*self.unpublished)
 
     def _send(self, seq, u, flags, t_rx):
         self.seq += 1
@@ -167,6 +174,7 @@ class ControllerNode:
                               f"torque ({self.link.counts['refused']} so far)")
 
     def publish_telemetry(self, v, has_rates, flags=0):
+        self.unpublished = None
         v.update(px=float(self.ctrl.p[0]), py=float(self.ctrl.p[1]), state_seq=float(self.link.seq), state_age=0.0,
                  latency=self.last_latency, bad_msgs=float(self.link.n_bad), missed=float(self.link.counts["lost"]),
                  **self.metrics.values())
