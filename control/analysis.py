@@ -138,6 +138,33 @@ def gamma6(vhc, n: int = 64) -> tuple[float, float]:
 
 
 def analyse(sc) -> Analysis:
+    """The loops of the scenario's active controller at its gains and control period."""
+    if sc.controller == "pd":
+        return analyse_pd(sc)
+    return analyse_vhc(sc)
+
+
+def analyse_pd(sc) -> Analysis:
+    """The joint loop of the PD baseline (64): J_j phi'' = -k_p phi - k_d phi'.
+
+    Each joint is taken as one link turning about it, J_j = J + m l^2 (Table I), friction
+    neglected: an approximation of the coupled chain that locates the joint poles and,
+    through the zero-order hold at T, the k_d at which the sampled loop goes unstable.
+    The heading and line-of-sight loops (66)-(67) depend on the gait's forward speed and
+    are not modelled here.
+    """
+    pd, rb = sc.pd, sc.robot
+    T = sc.control_period
+    Jj = rb.J + rb.m * rb.l ** 2
+    loops = (
+        integrator_loop("PD joint (64)", "J_j phi'' + k_d phi' + k_p phi = 0",
+                        f"{Jj:.4g} s^2 + {pd.k_d:g} s + {pd.k_p:g}", [[0.0, 1.0], [0.0, 0.0]], [0, 1.0 / Jj],
+                        [pd.k_p, pd.k_d], T),
+    )
+    return Analysis(T, math.nan, loops)
+
+
+def analyse_vhc(sc) -> Analysis:
     """The loops of the VHC controller (57)-(63) at scenario sc's gains and control period."""
     k = sc.vhc.gains
     T = sc.control_period
@@ -167,8 +194,9 @@ def report_markdown(an: Analysis) -> str:
         mark = "" if lp.ok else " ⚠"
         rows.append(f"| {lp.name}{mark} | {lp.polynomial} | {_fmt_poles(lp.poles)} | {zmin:.2f} | {ts} | "
                     f"{lp.z_max:.5f} |")
-    head = (f"Sampled at T = {an.T * 1e3:g} ms with a zero-order hold; γ6 = u_θᵀΨ6 ≈ {an.gamma6:.4g} "
-            "(gait-cycle mean). ")
+    head = f"Sampled at T = {an.T * 1e3:g} ms with a zero-order hold"
+    head += (f"; γ6 = u_θᵀΨ6 ≈ {an.gamma6:.4g} (gait-cycle mean). " if math.isfinite(an.gamma6)
+             else " (PD baseline: the joint loop only; heading and line of sight not modelled). ")
     head += "All loops stable." if an.ok else "**Unstable:** " + "; ".join(an.problems())
     return head + "\n\n" + "\n".join(rows)
 

@@ -72,7 +72,8 @@ class DrawState:
             return False, self.message
         w = "; ".join(self.preview.warnings)
         self.message = (f"preview: {'closed' if closed else 'open'} path through {len(self.points)} points, "
-                        f"length {self.preview.length:.2f} m, tightest radius {self.preview.min_radius_of_curvature:.2f} m"
+                        f"length {self.preview.length:.2f} m, "
+                        f"tightest radius {_radius(self.preview.min_radius_of_curvature)}"
                         + (f" — warning: {w}" if w else ""))
         return True, self.message
 
@@ -81,3 +82,7 @@ class DrawState:
         if self.preview is None:
             return None
         return {"kind": "points", "points": [list(p) for p in self.preview.points], "closed": self.preview.closed}
+
+
+def _radius(r: float) -> str:
+    return f"{r:.2f} m" if math.isfinite(r) else "none (straight)"

@@ -1,6 +1,14 @@
-"""The dashboard's only link to a loop: Zenoh state, telemetry, params, events, liveliness."""
+"""The dashboard's only link to a loop: Zenoh state, telemetry, history, status, params, events, liveliness.
+
+The history of the run (plots, exports) is kept in ROBOT time: from the loop's ``history``
+messages (rows sampled every few periods by the loop) when it publishes them, else from
+telemetry rows, one per new robot time (a paused loop's repeats are not rows). A new epoch
+or a robot time going backwards starts a new run. The history is bounded: when full, its
+older half is thinned by two, so a long session keeps the whole run at a coarser step.
+"""
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -12,7 +20,7 @@ from snakevhc.app.link.params import request
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.sensors import reconstruct_np
 
-HIST_MAX = 400_000  # telemetry rows kept (at 60 Hz: about 1.8 h)
+HIST_MAX = 120_000  # rows kept (31 float64 each: ~30 MB); beyond it the older half is thinned
 HIST_FIELDS = ("t",) + wire.TELEMETRY_FIELDS
 
 
@@ -34,11 +42,20 @@ class Observer:
         self._n = 0
         self.alive = {"plant": False, "controller": False}
         self.scenario = None       # last scenario read from params
+        self.status = None         # the robot's own status (JSON dict) when it publishes one
+        self.status_wall = 0.0
+        self.n_history = 0         # history messages received
+        self.rows_source = "telemetry"
+        self.version = 0           # bumps on every new row (the page redraws only on change)
         self.subs = [
             session.declare_subscriber(self.keys.state, self._on_state),
             session.declare_subscriber(self.keys.telemetry, self._on_tele),
             session.liveliness().declare_subscriber(f"snakevhc/{robot}/alive/**", self._on_alive, history=True),
         ]
+        if getattr(self.keys, "status", None):
+            self.subs.append(session.declare_subscriber(self.keys.status, self._on_status))
+        if getattr(self.keys, "history", None) and hasattr(wire, "decode_history"):
+            self.subs.append(session.declare_subscriber(self.keys.history, self._on_history))
         self.pub_events = session.declare_publisher(self.keys.events)
 
     # ---- callbacks (Zenoh threads): decode, store, return
@@ -60,21 +77,64 @@ class Observer:
             self.bad += 1
             return
         with self.lock:
-            if msg.epoch != self.epoch or (self._n and msg.t < self._rows[self._n - 1, 0] - 1e-9):
-                self.epoch = msg.epoch
-                self._n = 0  # a new run
-            if self._n == len(self._rows):
-                if self._n >= HIST_MAX:
-                    self._rows[: self._n // 2] = self._rows[self._n // 2: self._n]
-                    self._n //= 2
-                else:
-                    self._rows = np.concatenate([self._rows, np.full_like(self._rows, np.nan)])
-            row = self._rows[self._n]
-            row[0] = msg.t
-            row[1:] = [msg.values[k] for k in wire.TELEMETRY_FIELDS]
-            self._n += 1
             self.tele = msg
             self.n_tele += 1
+            if self.rows_source == "telemetry":
+                self._add_rows(msg.epoch, np.array([[msg.t] + [msg.values[k] for k in wire.TELEMETRY_FIELDS]]))
+
+    def _on_history(self, sample):
+        try:
+            msg = wire.decode_history(sample.payload.to_bytes())
+            rows = np.asarray(getattr(msg, "rows", msg), float).reshape(-1, len(HIST_FIELDS))
+            epoch = getattr(msg, "epoch", None)
+        except (wire.WireError, ValueError, TypeError):
+            self.bad += 1
+            return
+        with self.lock:
+            if self.rows_source != "history":  # the loop samples in robot time: use its rows only
+                self.rows_source = "history"
+                self._n = 0
+            self.n_history += 1
+            self._add_rows(epoch, rows)
+
+    def _on_status(self, sample):
+        try:
+            d = json.loads(bytes(sample.payload.to_bytes()).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            self.bad += 1
+            return
+        if isinstance(d, dict):
+            with self.lock:
+                self.status = d
+                self.status_wall = time.perf_counter()
+
+    def _add_rows(self, epoch, rows):
+        """Append rows (column 0 = robot t) of run `epoch`; only rows newer than the last one."""
+        if epoch != self.epoch or (self._n and len(rows) and rows[0, 0] < self._rows[self._n - 1, 0] - 1e-9
+                                   and rows[-1, 0] < self._rows[self._n - 1, 0] - 1e-9):
+            self.epoch = epoch
+            self._n = 0  # a new run
+        if self._n:
+            rows = rows[rows[:, 0] > self._rows[self._n - 1, 0]]
+        m = len(rows)
+        if not m:
+            return
+        while self._n + m > len(self._rows):
+            if len(self._rows) >= HIST_MAX:
+                self._thin()
+            else:
+                self._rows = np.concatenate([self._rows, np.full_like(self._rows, np.nan)])
+        self._rows[self._n: self._n + m] = rows
+        self._n += m
+        self.version += 1
+
+    def _thin(self):
+        h = self._n // 2
+        old = self._rows[:h:2].copy()
+        new = self._rows[h: self._n].copy()
+        self._rows[: len(old)] = old
+        self._rows[len(old): len(old) + len(new)] = new
+        self._n = len(old) + len(new)
 
     def _on_alive(self, sample):
         key = str(sample.key_expr)
@@ -84,22 +144,27 @@ class Observer:
 
     # ---- reads
     def history(self) -> np.ndarray:
-        """A copy of the telemetry rows of the current run (columns HIST_FIELDS)."""
+        """A copy of the rows of the current run in robot time (columns HIST_FIELDS)."""
         with self.lock:
             return self._rows[: self._n].copy()
+
+    def clear_history(self):
+        with self.lock:
+            self._n = 0
+            self.version += 1
 
     def latest(self):
         with self.lock:
             return self.state, self.state_wall, self.tele
 
-    def pose(self, l: float):
-        """(theta, p, t, flags) reconstructed from the latest state (Remark 9.3), or None."""
+    def pose(self, l: float, rates: bool = False):
+        """(theta, p, t, flags[, p_dot]) reconstructed from the latest state (Remark 9.3), or None."""
         st = self.state
         if st is None:
             return None
         y, _ = wire.measurement_from_state(st)
-        th, _, p, _ = reconstruct_np(st.n_joints + 1, l, y)
-        return th, p, st.t, st.flags
+        th, _, p, pd = reconstruct_np(st.n_joints + 1, l, y)
+        return (th, p, st.t, st.flags, pd) if rates else (th, p, st.t, st.flags)
 
     # ---- requests
     def get_params(self, timeout=2.0) -> dict:

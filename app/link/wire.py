@@ -69,7 +69,8 @@ TELEMETRY_FIELDS = (
 )
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
-EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set")  # set: {"values": {"noise": {...}}}
+# set: {"values": {"noise": {...}}}; change: an entry of a dashboard's change log (who, t_robot, old, new)
+EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set", "change")
 MAX_EVENT_BYTES = 4096
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")

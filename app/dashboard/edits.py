@@ -1,0 +1,221 @@
+"""The edit workflow: parse -> validate (params dry run) -> analyse -> confirm -> send -> log.
+
+The page decides nothing about the robot's state: it validates through the loop's own
+params service (``dry_run``), predicts stability with :mod:`control.analysis`, asks before
+an unstable choice (and, against a real robot, before a gain changes by more than
+``big_factor``), sends, and records every accepted change in the :class:`ChangeLog` and
+as a ``change`` event on the bus.
+"""
+from __future__ import annotations
+
+import math
+import traceback
+
+from snakevhc.app.dashboard.changelog import ChangeLog
+from snakevhc.app.dashboard.numbers import NumberError, format_number, in_display_units
+from snakevhc.app.dashboard.specs import FIELDS, INF_WIRE, value_of, wire_changes
+from snakevhc.app.link import wire
+from snakevhc.app.scenario import ScenarioError, from_dict
+from snakevhc.control.analysis import analyse
+
+BIG_FACTOR = 2.0
+TAB_OF_PANEL = {"gains": "Gains", "pd": "Gains", "model": "Model"}
+
+
+def describe(changes: dict) -> str:
+    """'K_tran = 1.3, v = 0.1' — no Python dict text on the page."""
+    parts = []
+    for k, v in changes.items():
+        spec = FIELDS.get(k)
+        if isinstance(v, dict):
+            parts.append(f"[{k}] ({v.get('kind', 'table')})" if "kind" in v else f"[{k}] table")
+        elif spec is not None and isinstance(v, float):
+            shown = "none" if spec.zero_is_inf and v >= 1e299 else format_number(v * spec.scale) + spec.unit
+            parts.append(f"{k} = {shown}")
+        elif isinstance(v, float):
+            parts.append(f"{k} = {'∞' if v >= 1e299 else format_number(v)}")
+        else:
+            parts.append(f"{k} = {v}")
+    return ", ".join(parts)
+
+
+def _wire_safe(v):
+    if isinstance(v, dict):
+        return {k: _wire_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_wire_safe(x) for x in v]
+    if isinstance(v, float) and math.isinf(v):
+        return INF_WIRE if v > 0 else -INF_WIRE
+    return v
+
+
+def who(client, tab: str) -> str:
+    return f"client {client.client_id} ({tab})" if client is not None else f"page ({tab})"
+
+
+class EditWorkflow:
+    """Owns the change log; every change of the page's parameters goes through propose()."""
+
+    def __init__(self, dash, big_factor: float = BIG_FACTOR):
+        self.dash = dash
+        self.log = ChangeLog()
+        self.big_factor = big_factor
+        self._modals = {}
+
+    # ---- fields
+    def apply_fields(self, client, only=None):
+        """Apply every field with a pending edit (Enter / leaving the field / Apply)."""
+        bank = self.dash.bank
+        for f in list(bank.pending()):
+            if only is not None and f is not only:
+                continue
+            try:
+                shown = f.parse()
+            except NumberError as exc:
+                self.dash.say(f"not applied: {exc}", bad=True, client=client)
+                f.revert()
+                continue
+            spec = f.spec
+            value = shown / spec.scale
+            if spec.zero_is_inf and shown == 0.0:
+                value = math.inf
+            if shown == f.applied:
+                f.revert()  # same number, other notation
+                continue
+            ch = wire_changes(spec, value, self.dash.sc)
+            self.propose(ch, client, tab=TAB_OF_PANEL.get(spec.panel, spec.panel), label=describe({spec.key: value}),
+                         field=f)
+
+    def revert_fields(self, client=None):
+        n = 0
+        for f in list(self.dash.bank.pending()):
+            f.revert()
+            n += 1
+        if n:
+            self.dash.say(f"restored the applied value{'s' if n > 1 else ''}", client=client)
+
+    # ---- the workflow
+    def propose(self, changes, client=None, tab="page", label="", field=None, kind="edit", on_done=None) -> bool:
+        """Validate with the loop (dry run), analyse, confirm if needed, then send. True if sent now."""
+        dash = self.dash
+        changes = _wire_safe(changes)
+        label = label or describe(changes)
+        r = dash.obs.set_params(changes, dry_run=True)
+        if not r.get("ok"):
+            msg = str(r.get("error"))
+            if field is not None and field.spec.scale != 1.0:
+                msg = in_display_units(msg, field.spec.key, field.spec.scale, field.spec.unit)
+            dash.say(f"not applied: {msg}", bad=True, client=client)
+            if field is not None:
+                field.revert()
+            return False
+        try:
+            cand = from_dict(r["scenario"])
+        except (ScenarioError, KeyError, TypeError) as exc:
+            dash.say(f"not applied: the loop's reply did not validate: {exc}", bad=True, client=client)
+            return False
+        reasons = []
+        an = analyse(cand)
+        if not an.ok and analyse(dash.sc).ok:
+            reasons.append("This choice makes a loop unstable:\n\n- " + "\n- ".join(an.problems()))
+        if dash.real_robot:
+            big = self._big_gain_steps(changes)
+            if big:
+                reasons.append(f"Against a real robot: a gain changes by more than {self.big_factor:g}×:\n\n- "
+                               + "\n- ".join(big))
+        if reasons and client is not None:
+            self._confirm(changes, reasons, client, tab, label, field, kind, on_done,
+                          "Predicted unstable" if not an.ok else "Large gain change")
+            return False
+        return self._send(changes, client, tab, label, kind, on_done, field)
+
+    def _big_gain_steps(self, changes):
+        out = []
+        sc = self.dash.sc
+        for k, v in changes.items():
+            spec = FIELDS.get(k)
+            if spec is None or not spec.gain or not isinstance(v, float):
+                continue
+            old = value_of(sc, k)
+            if not isinstance(old, float) or old == v:
+                continue
+            ratio = abs(v / old) if old != 0 else math.inf
+            if ratio > self.big_factor or ratio < 1.0 / self.big_factor or (old != 0 and v * old < 0):
+                out.append(f"{spec.label}: {format_number(old * spec.scale)} → {format_number(v * spec.scale)}")
+        return out
+
+    def _send(self, changes, client, tab, label, kind="edit", on_done=None, field=None) -> bool:
+        dash = self.dash
+        old_sc = dash.sc
+        old = {k: value_of(old_sc, k) for k in changes}
+        r = dash.obs.set_params(changes)
+        if not r.get("ok"):
+            dash.say(f"refused by the loop: {r.get('error')}", bad=True, client=client)
+            if field is not None:
+                field.revert()
+            return False
+        new_sc = dash.obs.scenario or old_sc
+        new = {k: value_of(new_sc, k) for k in changes}
+        st = dash.obs.state
+        entry = self.log.add(who(client, tab), st.t if st is not None else math.nan, label, old, new, kind)
+        try:
+            dash.obs.event("change", **entry.as_event())
+        except wire.WireError:  # a large table (a drawn path): publish the summary only
+            try:
+                ev = entry.as_event()
+                dash.obs.event("change", n=ev["n"], who=ev["who"], t_robot=ev["t_robot"], label=ev["label"][:200],
+                               kind=kind, keys=list(changes)[:50], truncated=True)
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()
+        if on_done is not None:
+            on_done(entry)
+        dash.applied(new_sc, field)
+        dash.say(f"applied {label}", client=client)
+        return True
+
+    def _confirm(self, changes, reasons, client, tab, label, field, kind, on_done, title):
+        old = self._modals.pop(client.client_id, None)
+        if old is not None:  # one question at a time: a newer edit replaces it
+            old.close()
+        with client.gui.add_modal(title) as modal:
+            client.gui.add_markdown("\n\n".join(reasons))
+            yes = client.gui.add_button("Apply anyway", color="red")
+            no = client.gui.add_button("Keep the old value")
+        self._modals[client.client_id] = modal
+
+        @yes.on_click
+        def _(ev):
+            self._modals.pop(client.client_id, None)
+            modal.close()
+            self._send(changes, client, tab, label + " (confirmed)", kind, on_done, field)
+
+        @no.on_click
+        def _(ev):
+            self._modals.pop(client.client_id, None)
+            modal.close()
+            if field is not None:
+                field.revert()
+            self.dash.say("kept the old value", client=client)
+
+    # ---- undo
+    def undo(self, client, tab="page") -> bool:
+        target = self.log.undo_target()
+        if target is None:
+            self.dash.say("nothing to undo", client=client)
+            return False
+        ch = {k: v for k, v in target.old.items() if v is not None}
+        if not ch:
+            self.dash.say(f"change #{target.n} cannot be undone (no earlier value)", bad=True, client=client)
+            return False
+
+        def done(entry):
+            target.undone = True
+
+        return self.propose(ch, client, tab, label=f"undo #{target.n}: {describe(ch)}", kind="undo", on_done=done)
+
+    def return_to(self, n: int, client, tab="page") -> bool:
+        ch = {k: v for k, v in self.log.changes_to_return_to(n).items() if v is not None}
+        if not ch:
+            self.dash.say(f"already at the set of change #{n}", client=client)
+            return False
+        return self.propose(ch, client, tab, label=f"return to #{n}: {describe(ch)}", kind="revert")

@@ -1,0 +1,104 @@
+"""Path tab: presets and draw mode (click points on the ground, preview, apply)."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from snakevhc.app.dashboard.drawing import DrawState, ground_hit
+
+PRESETS = {
+    "paper circle (R = 2 m)": {"kind": "circle", "radius": 2.0, "center": [0.0, 0.0]},
+    "circle R = 3 m": {"kind": "circle", "radius": 3.0, "center": [0.0, 0.0]},
+    "paper line (y = 0)": {"kind": "line", "point": [0.0, 0.0], "heading": 0.0},
+    "ellipse 3 × 2 m": {"kind": "ellipse", "a": 3.0, "b": 2.0, "center": [0.0, 0.0], "angle": 0.0},
+    "rounded rectangle 5 × 4 m": {"kind": "rounded_rectangle", "width": 5.0, "height": 4.0, "radius": 1.0},
+    "sine wave": {"kind": "sine", "amplitude": 1.0, "wavelength": 8.0, "periods": 2.0, "start": [-4.0, 0.0]},
+    "S-curve": {"kind": "s_curve", "radius": 2.0, "lead": 2.0, "start": [-4.0, 0.0]},
+}
+
+
+class PathPanel:
+    def __init__(self, dash):
+        self.dash = dash
+        self.draw = DrawState()
+        self.lock = threading.RLock()
+        self.busy = False
+        gui = dash.server.gui
+        self.preset = gui.add_dropdown("Preset", ("(choose)",) + tuple(PRESETS), initial_value="(choose)")
+        self.preset.on_update(dash.safe(self.on_preset))
+        self.draw_mode = gui.add_checkbox("Draw mode", False, hint="Click points on the ground, then Finish")
+        self.draw_mode.on_update(dash.safe(lambda ev: self.redraw()))
+        g1 = gui.add_button_group("Draw", ("Undo", "Clear", "Reverse"))
+        g1.on_click(dash.safe(self.on_edit))
+        g2 = gui.add_button_group("Finish", ("Closed", "Open"))
+        g2.on_click(dash.safe(self.on_finish))
+        self.apply_path = gui.add_button("Apply drawn path", disabled=True)
+        self.apply_path.on_click(dash.safe(self.on_apply))
+        self.md = gui.add_markdown("Draw mode off.")
+        dash.server.scene.on_click()(dash.safe(self.on_click))
+
+    def on_preset(self, ev):
+        if ev.client is None or ev.target.value not in PRESETS:
+            return
+        self.dash.edits.propose({"path": dict(PRESETS[ev.target.value])}, ev.client, "Path",
+                                f"path: {ev.target.value}")
+
+    def on_click(self, ev):
+        if not self.draw_mode.value:
+            return
+        hit = ground_hit(ev.ray_origin, ev.ray_direction)
+        if hit is None:
+            return
+        with self.lock:
+            self.draw.add(hit)
+            self.apply_path.disabled = True
+        self.redraw()
+
+    def on_edit(self, ev):
+        with self.lock:
+            {"Undo": self.draw.undo, "Clear": self.draw.clear, "Reverse": self.draw.reverse}[ev.target.value]()
+            self.apply_path.disabled = self.draw.preview is None
+        self.redraw()
+
+    def on_finish(self, ev):
+        with self.lock:
+            if self.busy:
+                return
+            self.busy = True
+        self.md.content = f"⏳ fitting a {'closed' if ev.target.value == 'Closed' else 'open'} path through " \
+                          f"{len(self.draw.points)} points…"
+        try:
+            with self.lock:
+                ok, msg = self.draw.finish(ev.target.value == "Closed")
+                self.apply_path.disabled = not ok
+        finally:
+            self.busy = False
+        self.dash.say(msg, bad=not ok, client=ev.client)
+        self.redraw()
+
+    def on_apply(self, ev):
+        with self.lock:
+            table = self.draw.path_table()
+        if table is None:
+            self.dash.say("nothing to apply: finish the drawing first", bad=True, client=ev.client)
+            return
+        if self.dash.edits.propose({"path": table}, ev.client, "Path", f"drawn path ({len(table['points'])} points)"):
+            with self.lock:
+                self.draw.clear()
+                self.apply_path.disabled = True
+                self.draw_mode.value = False
+            self.redraw()
+
+    def redraw(self):
+        with self.lock:
+            P = np.array(self.draw.points, float).reshape(-1, 2)
+            prev = self.draw.preview
+            msg = self.draw.message
+        scene = self.dash.scene
+        scene.draw_points(P, prev)
+        on = bool(self.draw_mode.value)
+        scene.drawing_aids(on, tuple(P[-1]) if len(P) else None)
+        state = "on — click the ground (axes labelled every 2 m, scale bar 1 m)" if on else "off"
+        last = f" Last point ({P[-1, 0]:.2f}, {P[-1, 1]:.2f}) m." if len(P) else ""
+        self.md.content = f"Draw mode {state}; {len(P)} points.{last} {msg}"

@@ -1,0 +1,44 @@
+"""Robot tab: the robot's OWN flags and counters (state flags, its status message, liveliness)."""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from snakevhc.app.link import wire
+
+
+def build(dash):
+    dash.robot_md = dash.server.gui.add_markdown("")
+
+
+def _fmt(v, unit=""):
+    if not isinstance(v, float) or math.isnan(v):
+        return "–"
+    return "∞" if math.isinf(v) else f"{v:.4g}{unit}"
+
+
+def markdown(obs, st, age, tele) -> str:
+    flags = wire.flag_names(st.flags) if st is not None else []
+    alive = obs.alive
+    lat = tele.values.get("latency", math.nan) if tele else math.nan
+    lines = [
+        f"- robot: `{obs.keys.robot}` (keys `snakevhc/{obs.keys.robot}/…`)",
+        f"- plant alive: {'yes' if alive['plant'] else 'no'} · controller alive: "
+        f"{'yes' if alive['controller'] else 'no'} (Zenoh liveliness)",
+        f"- last state {_fmt(age * 1e3, ' ms')} ago · {obs.n_state} states, {obs.n_tele} telemetry, "
+        f"{obs.n_history} history, {obs.bad} malformed",
+        f"- controller latency: {_fmt(lat * 1e3 if math.isfinite(lat) else lat, ' ms')}",
+        f"- the robot's flags: watchdog {'TRIPPED' if 'watchdog' in flags else 'ok'} · e-stop "
+        f"{'LATCHED' if 'estop' in flags else 'off'} · {'PAUSED' if 'paused' in flags else 'running'} · "
+        f"saturated {'yes' if 'saturated' in flags else 'no'} · {'DIVERGED' if 'diverged' in flags else 'finite'}",
+        f"- all flags: {', '.join(flags) or '–'}",
+    ]
+    status = obs.status
+    if status is not None:
+        age_s = time.perf_counter() - obs.status_wall
+        body = ", ".join(f"{k}: {json.dumps(v)[:80]}" for k, v in status.items())
+        lines.append(f"- robot status ({_fmt(age_s, ' s')} old): {body}")
+    else:
+        lines.append("- robot status: not published by this loop (flags from `state` only)")
+    return "\n".join(lines)

@@ -1,0 +1,38 @@
+"""Sim tab: run controls, time scale, N and controller (on reset), continuous edits."""
+from __future__ import annotations
+
+SCALES = {"0.1×": 0.1, "0.2×": 0.2, "0.5×": 0.5, "1×": 1.0, "2×": 2.0, "5×": 5.0, "10×": 10.0, "20×": 20.0,
+          "50×": 50.0, "100×": 100.0, "as fast as possible": 0.0}
+
+
+def build(dash):
+    gui = dash.server.gui
+    row = gui.add_button_group("Run", ("Play", "Pause", "Step 0.1 s", "Reset"))
+    row.on_click(dash.safe(dash.on_run))
+    dash.scale = gui.add_dropdown("Time scale", tuple(SCALES), initial_value="1×",
+                                  hint="Sim time per wall time; 'as fast as possible' never sleeps",
+                                  disabled=not dash.can_scale)
+    dash.scale.on_update(dash.safe(dash.on_scale))
+    dash.n_links = TextValue(gui.add_text("N links (on reset)", str(dash.sc.robot.N),
+                                          hint="Number of links, Table I: 10 — applies on Reset"))
+    dash.ctrl = gui.add_dropdown("Controller (on reset)", ("vhc", "pd"), initial_value=dash.sc.controller,
+                                 hint="VHC (57)-(63) or the PD baseline (64)-(67) — applies on Reset")
+    dash.continuous = gui.add_checkbox(
+        "Apply while typing (sim only)", False, disabled=dash.real_robot,
+        hint="Every keystroke that reads as a number applies at once. Off (and locked) with a real robot: "
+             "then edits apply on Enter or when you leave the field.")
+
+
+class TextValue:
+    """A text input whose .value may also be assigned a number (shown as text)."""
+
+    def __init__(self, handle):
+        self.handle = handle
+
+    @property
+    def value(self) -> str:
+        return self.handle.value
+
+    @value.setter
+    def value(self, v):
+        self.handle.value = str(int(v)) if isinstance(v, (int, float)) and float(v).is_integer() else str(v)
