@@ -80,8 +80,10 @@ class Analysis:
                 "loops": [lp.as_dict() for lp in self.loops]}
 
 
-def integrator_loop(name, equation, polynomial, A, B, K, T) -> LoopReport:
-    """Close x' = A x + B a with a = -K x continuously and through a zero-order hold at T."""
+def integrator_loop(name, equation, polynomial, A, B, K, T, settling=True) -> LoopReport:
+    """Close x' = A x + B a with a = -K x continuously and through a zero-order hold at T.
+
+    settling=False skips the step response (the settling time is then nan): stability only."""
     A = np.atleast_2d(np.asarray(A, float))
     B = np.asarray(B, float).reshape(-1, 1)
     K = np.asarray(K, float).reshape(1, -1)
@@ -91,7 +93,7 @@ def integrator_loop(name, equation, polynomial, A, B, K, T) -> LoopReport:
     poles = tuple(np.sort_complex(ct.poles(cl)))
     wn, zeta, _ = ct.damp(cl, doprint=False)
     stable = bool(np.all(np.real(poles) < 0))
-    ts = _settling(cl, poles) if stable else math.inf
+    ts = (_settling(cl, poles) if settling else math.nan) if stable else math.inf
     dplant = ct.c2d(ct.ss(A, B, C, 0.0), T, "zoh")
     dcl = ct.ss(dplant.A - dplant.B @ K, dplant.B, C, 0.0, T)
     zp = tuple(np.sort_complex(ct.poles(dcl)))
@@ -104,7 +106,7 @@ def _settling(cl, poles) -> float:
     """2 % settling time of the unit step (python-control step_info)."""
     slow = float(np.min(np.abs(np.real(poles))))
     try:
-        info = ct.step_info(cl, T=np.linspace(0.0, 12.0 / max(slow, 1e-9), 4000))
+        info = ct.step_info(cl, T=np.linspace(0.0, 12.0 / max(slow, 1e-9), 1200))
         return float(info["SettlingTime"])
     except Exception:  # noqa: BLE001 - fall back to the dominant pole
         return 4.0 / slow
@@ -137,14 +139,16 @@ def gamma6(vhc, n: int = 64) -> tuple[float, float]:
     return float(vals.mean()), float(vals.min())
 
 
-def analyse(sc) -> Analysis:
-    """The loops of the scenario's active controller at its gains and control period."""
+def analyse(sc, settling: bool = True) -> Analysis:
+    """The loops of the scenario's active controller at its gains and control period.
+
+    settling=False: poles and sampled stability only (no step responses; about 4x faster)."""
     if sc.controller == "pd":
-        return analyse_pd(sc)
-    return analyse_vhc(sc)
+        return analyse_pd(sc, settling)
+    return analyse_vhc(sc, settling)
 
 
-def analyse_pd(sc) -> Analysis:
+def analyse_pd(sc, settling: bool = True) -> Analysis:
     """The joint loop of the PD baseline (64): J_j phi'' = -k_p phi - k_d phi'.
 
     Each joint is taken as one link turning about it, J_j = J + m l^2 (Table I), friction
@@ -159,12 +163,12 @@ def analyse_pd(sc) -> Analysis:
     loops = (
         integrator_loop("PD joint (64)", "J_j phi'' + k_d phi' + k_p phi = 0",
                         f"{Jj:.4g} s^2 + {pd.k_d:g} s + {pd.k_p:g}", [[0.0, 1.0], [0.0, 0.0]], [0, 1.0 / Jj],
-                        [pd.k_p, pd.k_d], T),
+                        [pd.k_p, pd.k_d], T, settling),
     )
     return Analysis(T, math.nan, loops)
 
 
-def analyse_vhc(sc) -> Analysis:
+def analyse_vhc(sc, settling: bool = True) -> Analysis:
     """The loops of the VHC controller (57)-(63) at scenario sc's gains and control period."""
     k = sc.vhc.gains
     T = sc.control_period
@@ -172,15 +176,15 @@ def analyse_vhc(sc) -> Analysis:
     I2 = [[0.0, 1.0], [0.0, 0.0]]
     loops = (
         integrator_loop("body shape (15)", "e'' + K_D e' + K_P e = 0",
-                        f"s^2 + {k.K_D:g} s + {k.K_P:g}", I2, [0, 1], [k.K_P, k.K_D], T),
+                        f"s^2 + {k.K_D:g} s + {k.K_P:g}", I2, [0, 1], [k.K_P, k.K_D], T, settling),
         integrator_loop("head angle (20)", "eps th'' + th' + k_N th = 0",
-                        f"{k.eps:g} s^2 + s + {k.k_N:g}", I2, [0, 1], [k.k_N / k.eps, 1.0 / k.eps], T),
+                        f"{k.eps:g} s^2 + s + {k.k_N:g}", I2, [0, 1], [k.k_N / k.eps, 1.0 / k.eps], T, settling),
         integrator_loop("phi0 compensator (19)", "phi0'' + k2 phi0' + k1 phi0 = 0",
-                        f"s^2 + {k.k2:g} s + {k.k1:g}", I2, [0, 1], [k.k1, k.k2], T),
+                        f"s^2 + {k.k2:g} s + {k.k1:g}", I2, [0, 1], [k.k1, k.k2], T, settling),
         integrator_loop("speed (33)", "z' = -K_z z, dv_t' = -K_lam g6 dv_t on z = 0",
                         f"(s + {k.K_z:g})(s + {k.K_lam:g}*{g6:.4g})",
-                        [[0.0, g6], [0.0, 0.0]], [0, 1], [k.K_z * k.K_lam, k.K_z + k.K_lam * g6], T),
-        integrator_loop("path (49)", "h' = -K_tran h", f"s + {k.K_tran:g}", [[0.0]], [1.0], [k.K_tran], T),
+                        [[0.0, g6], [0.0, 0.0]], [0, 1], [k.K_z * k.K_lam, k.K_z + k.K_lam * g6], T, settling),
+        integrator_loop("path (49)", "h' = -K_tran h", f"s + {k.K_tran:g}", [[0.0]], [1.0], [k.K_tran], T, settling),
     )
     return Analysis(T, g6, loops)
 
@@ -190,7 +194,8 @@ def report_markdown(an: Analysis) -> str:
     rows = ["| loop | polynomial | poles | ζ min | t_s (2%) | max abs z at T |", "|---|---|---|---|---|---|"]
     for lp in an.loops:
         zmin = min(lp.zeta) if lp.zeta else float("nan")
-        ts = "∞" if not math.isfinite(lp.settling_time) else f"{lp.settling_time:.3g} s"
+        ts = ("…" if math.isnan(lp.settling_time) else "∞" if math.isinf(lp.settling_time)
+              else f"{lp.settling_time:.3g} s")
         mark = "" if lp.ok else " ⚠"
         rows.append(f"| {lp.name}{mark} | {lp.polynomial} | {_fmt_poles(lp.poles)} | {zmin:.2f} | {ts} | "
                     f"{lp.z_max:.5f} |")

@@ -19,8 +19,8 @@ import os
 import threading
 import time
 
-from snakevhc.app.link import wire
 from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+from snakevhc.app.link import wire
 
 COUNTER_JS = """
 (() => {
@@ -81,8 +81,8 @@ def bench_main(args) -> dict:
     """Run the benchmark; prints figures unless args.json; returns them as a dict."""
     from playwright.sync_api import sync_playwright
 
-    from snakevhc.app.scenario import load_scenario
     from snakevhc.app.link.zenoh.session import open_session
+    from snakevhc.app.scenario import load_scenario
 
     quick = bool(getattr(args, "quick", False))
     win = 4.0 if quick else 10.0
@@ -148,4 +148,117 @@ def bench_main(args) -> dict:
               f"{100 * out['fast_no_browser_fraction_of_headless']:.0f}% of headless")
         print(f"  page at 50x: {poses:.1f} link-pose updates/s received, {frames:.1f} frames/s drawn "
               f"(software WebGL); at full speed: {poses_f:.1f} updates/s, {frames_f:.1f} frames/s")
+    return out
+
+
+TABS = {  # tab -> text that only that tab shows (the tab has "answered" when it is laid out)
+    "Sim": "Time scale", "Gains": "K_tran [1/s]", "Plots": "h(p) — Fig. 4", "Analysis": "Controller:",
+    "Robot": "plant alive", "Model": "φ0 placement",
+}
+ARM_JS = """
+([text]) => {
+  // Time from the press on a tab (pointerdown) until its content is laid out and painted.
+  window.__switch_ms = undefined;
+  const vis = () => {
+    const r = document.evaluate(`//*[contains(text(), ${JSON.stringify(text)})]`, document, null,
+                                XPathResult.ORDERED_NODE_SNAPSHOT_TYPE, null);
+    for (let i = 0; i < r.snapshotLength; i++) {
+      const e = r.snapshotItem(i);
+      if (e.offsetParent !== null && e.getClientRects().length > 0) return true;
+    }
+    return false;
+  };
+  document.addEventListener('pointerdown', async () => {
+    const t0 = performance.now();
+    while (!vis()) {
+      await new Promise(r => setTimeout(r, 5));
+      if (performance.now() - t0 > 30000) { window.__switch_ms = -1; return; }
+    }
+    await new Promise(r => requestAnimationFrame(() => r()));
+    window.__switch_ms = performance.now() - t0;
+  }, {capture: true, once: true});
+}
+"""
+
+
+def _busy_core(seconds):
+    """A child process that keeps one core busy (the 'second core busy' condition)."""
+    import subprocess
+    import sys
+    return subprocess.Popen([sys.executable, "-c", f"import time\nt=time.time()+{seconds}\nwhile time.time()<t: pass"])
+
+
+def switch_tab(page, tab) -> float:
+    """Press a tab with the mouse; the page's own clock from the press to the painted content [ms]."""
+    page.evaluate(ARM_JS, [TABS[tab]])
+    page.get_by_role("tab", name=tab).click()
+    page.wait_for_function("window.__switch_ms !== undefined", timeout=60_000)
+    return float(page.evaluate("window.__switch_ms"))
+
+
+def responsiveness(page, session, switches: int = 12, edits: int = 6) -> dict:
+    """Tab switch and edit->applied latency [ms] (median, p95) on an open page."""
+    import numpy as np
+
+    from snakevhc.app.link.params import request
+
+    keys = wire.keys("sim")
+    order = ["Plots", "Gains", "Sim", "Plots", "Analysis", "Gains", "Robot", "Model"]
+    sw = []
+    for i in range(switches):
+        tab = order[i % len(order)]
+        ms = switch_tab(page, tab)
+        if ms >= 0:
+            sw.append(ms)
+    switch_tab(page, "Gains")
+    box = page.locator("xpath=//label[normalize-space(.)='K_tran [1/s]']/ancestor::*[.//input][1]//input")
+    ed = []
+    for i in range(edits):
+        v = round(0.6 + 0.01 * (i + 1), 4)
+        box.fill(str(v))
+        t0 = time.perf_counter()
+        box.press("Enter")
+        while time.perf_counter() - t0 < 20:
+            r = request(session, keys.params, {}, 2.0)
+            if r.get("ok") and r["scenario"].get("gains", {}).get("K_tran") == v:
+                ed.append(1e3 * (time.perf_counter() - t0))
+                break
+            time.sleep(0.01)
+
+    def stats(x):
+        return {"n": len(x), "median_ms": float(np.median(x)) if x else float("nan"),
+                "p95_ms": float(np.percentile(x, 95)) if x else float("nan"), "max_ms": float(max(x, default=np.nan))}
+    return {"tab_switch": stats(sw), "edit_applied": stats(ed)}
+
+
+def responsiveness_main(args) -> dict:
+    """A served dashboard at 50x, one chromium, a second core busy: tab switch and edit latency."""
+    from playwright.sync_api import sync_playwright
+
+    from snakevhc.app.link.zenoh.session import open_session
+
+    quick = bool(getattr(args, "quick", False))
+    out = {}
+    srv = Served(scale=50).__enter__()
+    busy = session = None
+    try:
+        session = open_session("peer", listen=[], connect=[srv.endpoint])
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1100, "height": 760})
+                page.goto(srv.url)
+                page.get_by_text("linked").first.wait_for(timeout=180_000)
+                time.sleep(2.0)
+                busy = _busy_core(600)
+                out = responsiveness(page, session, switches=8 if quick else 16, edits=4 if quick else 8)
+            finally:
+                browser.close()
+    finally:
+        if busy is not None:
+            busy.kill()
+            busy.wait()
+        if session is not None:
+            session.close()
+        srv.stop()
     return out

@@ -29,7 +29,7 @@ class Served:
         self.url = None
         self.proc = None
 
-    def __enter__(self) -> "Served":
+    def __enter__(self) -> Served:
         self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      start_new_session=True)
         threading.Thread(target=lambda: [self.lines.append(x) for x in self.proc.stdout], daemon=True).start()

@@ -9,6 +9,7 @@ as a ``change`` event on the bus.
 from __future__ import annotations
 
 import math
+import threading
 import traceback
 
 from snakevhc.app.dashboard.changelog import ChangeLog
@@ -19,6 +20,25 @@ from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.control.analysis import analyse
 
 BIG_FACTOR = 2.0
+_ANALYSES: dict = {}
+_ANALYSES_LOCK = threading.Lock()
+
+
+def analysis_of(sc, settling: bool = False):
+    """analyse(sc), memoised on what it depends on (a page asks for the same set many times).
+
+    settling=False (the default here): stability only, what the edit workflow decides on."""
+    key = (settling, sc.controller, repr(sc.vhc), repr(sc.pd), sc.robot.J, sc.robot.m, sc.robot.l,
+           sc.control_period)
+    with _ANALYSES_LOCK:
+        an = _ANALYSES.get(key)
+    if an is None:
+        an = analyse(sc, settling)
+        with _ANALYSES_LOCK:
+            if len(_ANALYSES) > 256:
+                _ANALYSES.clear()
+            _ANALYSES[key] = an
+    return an
 TAB_OF_PANEL = {"gains": "Gains", "pd": "Gains", "model": "Model"}
 
 
@@ -115,8 +135,8 @@ class EditWorkflow:
             dash.say(f"not applied: the loop's reply did not validate: {exc}", bad=True, client=client)
             return False
         reasons = []
-        an = analyse(cand)
-        if not an.ok and analyse(dash.sc).ok:
+        an = analysis_of(cand)
+        if not an.ok and analysis_of(dash.sc).ok:
             reasons.append("This choice makes a loop unstable:\n\n- " + "\n- ".join(an.problems()))
         if dash.real_robot:
             big = self._big_gain_steps(changes)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import threading
 import time
 import traceback
@@ -18,7 +19,7 @@ import traceback
 import viser
 
 from snakevhc.app.dashboard import hotkeys
-from snakevhc.app.dashboard.edits import EditWorkflow, describe
+from snakevhc.app.dashboard.edits import EditWorkflow, analysis_of, describe
 from snakevhc.app.dashboard.fields import FieldBank
 from snakevhc.app.dashboard.numbers import NumberError, parse_number
 from snakevhc.app.dashboard.panels import analysis, gains, model, robot, sim
@@ -31,9 +32,10 @@ from snakevhc.app.dashboard.scene import SnakeScene
 from snakevhc.app.dashboard.specs import INF_WIRE
 from snakevhc.app.link import wire
 from snakevhc.app.scenario import ScenarioError
-from snakevhc.control.analysis import analyse
 
-SCENE_HZ = 30.0   # snake poses pushed per second (the software renderer draws ~4-10 frames/s)
+# snake poses pushed per second: the page renders on demand, so every pose is a WebGL frame, and a
+# software renderer spends the page's main thread on them (bench: SNAKEVHC_SCENE_HZ overrides it)
+SCENE_HZ = float(os.environ.get("SNAKEVHC_SCENE_HZ", "10"))
 PLOT_HZ = 2.0     # plot refreshes per second, only when new rows arrived
 STATUS_HZ = 2.0
 SYNC_S = 3.0      # re-read params this often (changes made by other observers)
@@ -69,7 +71,7 @@ class Dashboard:
         self._estop_sent = 0.0
         self._last_msg = ""
         self._texts = {}
-        self.last_stable = scenario if analyse(scenario).ok else None
+        self.last_stable = scenario if analysis_of(scenario).ok else None
         self.scene = SnakeScene(server)
         self._build()
         self.applied(scenario)
@@ -164,13 +166,21 @@ class Dashboard:
                 self.phi0.value = sc.vhc.phi0
             if path_changed:
                 self.scene.draw_path(sc.path)
-            an = analyse(sc)
+            an = analysis_of(sc)
             if an.ok:
                 self.last_stable = sc
             analysis.show(self, an, sc)
+            threading.Thread(target=self.safe(self._full_analysis), args=(sc,), daemon=True).start()
             gains.show_active(self, sc)
             self.changes.refresh()
             self._set_md(self.pending_md, self.bank.pending_markdown())
+
+    def _full_analysis(self, sc):
+        """The Analysis tab with settling times (step responses take a while: not on the edit path)."""
+        an = analysis_of(sc, settling=True)
+        with self.lock:
+            if self.sc is sc:
+                analysis.show(self, an, sc)
 
     def _show_scenario(self, sc):
         """Kept for app/cli/serve.py: show the loop's scenario."""
@@ -281,7 +291,7 @@ class Dashboard:
 
     def on_reset_after_divergence(self, ev):
         good = self.last_stable
-        if good is not None and not analyse(self.sc).ok:
+        if good is not None and not analysis_of(self.sc).ok:
             ch = {k: good.raw.get(k, {}) for k in ("gains", "gait", "vhc", "pd")}
             self.edits.propose(ch, ev.client, "page", "restore the last stable gains")
         self.send_reset({}, ev.client, "reset after divergence", paused=False)
@@ -383,7 +393,7 @@ class Dashboard:
         self._divergence_shown = st.epoch
         status = self.obs.status or {}
         why = status.get("status_text") or status.get("divergence") or status.get("reason")
-        hint = analyse(self.sc).problems()
+        hint = analysis_of(self.sc).problems()
         self.say(f"run diverged at t = {st.t:.3f} s" + (f": {why}" if why else " (the robot's DIVERGED flag)")
                  + "; the robot holds zero torque."
                  + (f" The analysis predicted it: {'; '.join(hint)}." if hint else "")

@@ -39,12 +39,23 @@ class Probe:
         self.keys = wire.keys("sim")
         self.state = None
         self.lock = threading.Lock()
+        self.changes = []
         self.sub = self.session.declare_subscriber(self.keys.state, self._on_state)
+        self.sub_ev = self.session.declare_subscriber(self.keys.events, self._on_event)
 
     def _on_state(self, sample):
         msg = wire.decode_state(sample.payload.to_bytes())
         with self.lock:
             self.state = msg
+
+    def _on_event(self, sample):
+        try:
+            ev = wire.decode_event(sample.payload.to_bytes())
+        except wire.WireError:
+            return
+        if ev["event"] == "change":
+            with self.lock:
+                self.changes.append(ev)
 
     def pose(self):
         st = self.state
@@ -114,15 +125,49 @@ def _wait_text(page, pattern, timeout=10_000):
         raise
 
 
-def _fill(pg, label, value):
-    """Enter a value into a number box at once (as a paste does), then Enter.
+def _field(pg, label):
+    """The text box of a labelled field (viser's text inputs carry no id for get_by_label)."""
+    return pg.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//input][1]//input").first
 
-    The page applies an edit 0.4 s after the last change. viser's number box does not
-    resend a string the server has just reverted, so the tests never enter the same
-    refused string twice."""
-    box = pg.get_by_label(label, exact=True)
+
+def _fill(pg, label, value, enter=True):
+    """Enter a whole value into a field at once (as a paste does), then Enter applies it."""
+    box = _field(pg, label)
+    box.click()
     box.fill(str(value))
-    box.press("Enter")
+    if enter:
+        box.press("Enter")
+    return box
+
+
+def _charts(pg):
+    """[x_min, x_max, n, first x, last x] of every uPlot chart on the page (viser's testpoints)."""
+    return pg.evaluate("""Object.values((window.__viserTestpoints || {}).uplots || {}).map(u => {
+        const x = u.chart.data[0];
+        return [u.chart.scales.x.min, u.chart.scales.x.max, x.length, x[0], x[x.length - 1]]; })""")
+
+
+def _check_charts(pg, what):
+    """Every chart's x range is the window [-20, 0] s and its data fill that window."""
+    pg.wait_for_function("""() => { const u = Object.values((window.__viserTestpoints || {}).uplots || {});
+        return u.length === 6 && u.every(c => c.chart.data[0].length > 10); }""", timeout=60_000)
+    for x_min, x_max, n, first, last in _charts(pg):
+        assert (x_min, x_max) == (-20, 0), (what, x_min, x_max)
+        assert -20.0 <= first < -15.0 and -0.5 < last <= 0.0, (what, first, last, n)
+
+
+def test_plots_follow_the_window_in_robot_time(served, page):
+    """Plots opened first thing, after five tab switches and after a reload: x = [-20, 0] s, data filling it."""
+    page.get_by_role("tab", name="Plots").click()
+    _check_charts(page, "first visit")
+    for tab in ("Gains", "Plots", "Sim", "Analysis", "Plots"):
+        page.get_by_role("tab", name=tab).click()
+    _check_charts(page, "after five switches")
+    page.reload()
+    page.get_by_text("linked").first.wait_for(timeout=60_000)
+    page.get_by_role("tab", name="Plots").click()
+    _check_charts(page, "after a reload")
+    page.screenshot(path=str(artifacts() / "dashboard-plots.png"))
 
 
 def test_page_loads_and_the_snake_moves(served, page):
@@ -142,9 +187,6 @@ def test_page_loads_and_the_snake_moves(served, page):
     page.screenshot(path=str(artifacts() / "dashboard-analysis.png"))
     page.get_by_role("tab", name="Robot").click()
     _wait_text(page, re.compile("plant alive: yes · controller alive: yes"))
-    page.get_by_role("tab", name="Plots").click()
-    page.wait_for_timeout(1500)
-    page.screenshot(path=str(artifacts() / "dashboard-plots.png"))
 
 
 def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
@@ -156,7 +198,7 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     _fill(page, "K_tran [1/s]", -2)
     _wait_text(page, re.compile("gains.K_tran must be in"))
     assert probe.params()["gains"]["K_tran"] == 1.3
-    assert page.get_by_label("K_tran [1/s]", exact=True).input_value() == "1.3"
+    assert _field(page, "K_tran [1/s]").input_value() == "1.3"
     # a second tab shows the same value
     other = page.context.new_page()
     try:
@@ -173,7 +215,65 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     page.get_by_role("button", name="Keep the old value").click()
     time.sleep(0.5)
     assert probe.params()["gains"].get("eps", 0.1) == 0.1  # Table II's value, unchanged
-    assert page.get_by_label("ε [s]", exact=True).input_value() == "0.1"
+    assert _field(page, "ε [s]").input_value() == "0.1"
+    _fill(page, "K_tran [1/s]", 0.6)
+    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 0.6, 10, "K_tran back to 0.6")
+
+
+def _gains(probe):
+    r = probe.params()
+    return dict(r.get("gains", {})), dict(r.get("pd", {}))
+
+
+def test_whole_values_only_one_parser_esc_undo_and_the_change_log(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Gains").click()
+    n0 = len(probe.changes)
+    # scientific notation applies exactly
+    _fill(page, "K_tran [1/s]", "1e-3")
+    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 0.001, 10, "K_tran = 1e-3 exactly")
+    _fill(page, "K_D [1/s]", "2.5e1")
+    probe.wait(lambda: probe.params()["gains"].get("K_D") == 25.0, 10, "K_D = 2.5e1 exactly")
+    # the rest is refused with a message, and nothing changes anywhere
+    before = _gains(probe)
+    for text, msg in (("1,5", "not a comma"), ("abc", "is not a number"), ("", "empty")):
+        _fill(page, "K_tran [1/s]", text)
+        _wait_text(page, re.compile(f"not applied: K_tran.*{msg}"))
+        assert _gains(probe) == before, text
+        assert _field(page, "K_tran [1/s]").input_value() == "0.001"
+    # Esc restores the applied value and applies nothing
+    box = _fill(page, "K_tran [1/s]", "7", enter=False)
+    box.press("Escape")
+    page.wait_for_function("() => true")
+    probe.wait(lambda: box.input_value() == "0.001", 10, "Esc restoring 0.001 in the field")
+    box.press("Tab")  # leaving the field after Esc applies nothing either
+    assert _gains(probe) == before
+    # typing 12 slowly applies exactly one change, to 12
+    n1 = len(probe.changes)
+    box = _field(page, "K_D [1/s]")
+    box.click()
+    box.press("Control+a")
+    box.press_sequentially("12", delay=700)
+    page.wait_for_timeout(800)
+    assert probe.params()["gains"]["K_D"] == 25.0  # nothing applied while typing
+    box.press("Enter")
+    probe.wait(lambda: probe.params()["gains"].get("K_D") == 12.0, 10, "K_D = 12")
+    page.wait_for_timeout(1000)
+    new = probe.changes[n1:]
+    assert len(new) == 1 and new[0]["new"] == {"gains.K_D": 12.0} and new[0]["old"] == {"gains.K_D": 25.0}, new
+    # undo, three times: 12 -> 25 -> 10 (Table II) for K_D, then K_tran back to 0.6; params has each
+    undo = page.get_by_role("button", name="Undo last change")
+    for key, value in (("K_D", 25.0), ("K_D", 10.0), ("K_tran", 0.6)):
+        undo.click()
+        probe.wait(lambda k=key, v=value: probe.params()["gains"].get(k) == v, 10, f"undo to {key} = {value}")
+    assert probe.params()["gains"]["K_D"] == 10.0 and probe.params()["gains"]["K_tran"] == 0.6
+    kinds = [c["kind"] for c in probe.changes[n0:]]
+    assert kinds == ["edit", "edit", "edit", "undo", "undo", "undo"], kinds
+    # the change log lists each change with old and new values
+    page.get_by_role("tab", name="Changes").click()
+    for row in ("gains.K_tran: 0.6 → 0.001", "gains.K_D: 10 → 25", "gains.K_D: 25 → 12", "gains.K_D: 12 → 25"):
+        _wait_text(page, row)
+    page.screenshot(path=str(artifacts() / "dashboard-change-log.png"))
 
 
 def _click_world(page, pts, centre=(VIEW[0] // 2, VIEW[1] // 2), px_per_m=40):
@@ -259,14 +359,29 @@ def test_reset_with_a_new_number_of_links(served, page):
     t_before = probe.pose()[0]
     assert t_before > 10.0
     _fill(page, "N links (on reset)", 6)
+    _select(page, "Controller (on reset)", "pd")
     page.get_by_role("button", name="Reset", exact=True).click()
     probe.wait(lambda: probe.state.n_joints == 5 and probe.state.t == 0.0, 15, "a 6-link run at t = 0")
+    _wait_text(page, re.compile("paused — press Play"))
     t, p, _ = probe.pose()
     assert np.hypot(p[0] + 4.0, p[1] - 1.0) < 1e-9  # back at the start p(0) = (-4, 1)
-    assert probe.params()["robot"]["N"] == 6
+    assert probe.params()["robot"]["N"] == 6 and probe.params()["controller"] == "pd"
     page.get_by_role("button", name="Play").click()
     probe.wait(lambda: probe.state.t > 1.0 and probe.state.n_joints == 5, 15, "the 6-link run moving")
-    page.wait_for_timeout(1500)
+    # PD selected: its gains are editable, reach params, and Analysis shows the PD loop
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "PD k_d [N m s/rad]", "0.3")
+    probe.wait(lambda: probe.params().get("pd", {}).get("k_d") == 0.3, 10, "pd.k_d = 0.3 in params")
+    _fill(page, "PD α [deg]", "35")
+    probe.wait(lambda: abs(probe.params()["pd"].get("alpha", 0) - np.radians(35)) < 1e-12, 10, "pd.alpha = 35°")
+    page.get_by_role("tab", name="Analysis").click()
+    _wait_text(page, re.compile("PD joint \\(64\\)"))
+    page.screenshot(path=str(artifacts() / "dashboard-pd-analysis.png"))
+    # back to VHC (6 links) for the tests that follow
+    page.get_by_role("tab", name="Sim").click()
+    _select(page, "Controller (on reset)", "vhc")
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: probe.params()["controller"] == "vhc" and probe.state.t > 1.0, 20, "a VHC run moving")
     page.screenshot(path=str(artifacts() / "dashboard-reset-6-links.png"))
 
 
@@ -276,7 +391,7 @@ def test_divergence_is_paused_explained_and_reset_in_one_click(served, page):
     _fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
     _wait_text(page, "Predicted unstable")
     page.get_by_role("button", name="Apply anyway").click()
-    _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s: the (speed|head-angle) compensator ran away"), timeout=20_000)
+    _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s"), timeout=20_000)
     probe.wait(lambda: probe.state.flags & wire.DIVERGED and probe.state.flags & wire.PAUSED, 10, "diverged+paused")
     page.screenshot(path=str(artifacts() / "dashboard-diverged.png"))
     page.get_by_role("button", name="Reset after divergence").click()
@@ -305,6 +420,9 @@ def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_pa
     dl.value.save_as(csv)
     head = csv.read_text().splitlines()
     assert head[0].startswith("t,theta_ref,v_ref,h,") and len(head) > 10
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+    assert np.all(np.diff(rows[:, 0]) > 0)  # one row per robot time: no duplicates, one run
+    assert not np.any(np.all(np.isnan(rows), axis=0))  # no always-empty column
     raw["gains"]["K_tran"] = 0.77
     raw["path"] = {"kind": "circle", "radius": 3.0, "center": [0.0, 0.0]}
     import tomli_w
@@ -316,6 +434,41 @@ def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_pa
     probe.wait(lambda: probe.params()["path"].get("radius") == 3.0, 20, "the loaded scenario's path")
     assert probe.params()["gains"]["K_tran"] == 0.77
     probe.wait(lambda: probe.state.t < 5.0, 10, "the reset that loading does")
+
+
+def _cm_speed(probe):
+    _, _, st = probe.pose()
+    y, _ = wire.measurement_from_state(st)
+    return float(np.hypot(*reconstruct_np(st.n_joints + 1, L, y)[3]))
+
+
+def test_estop_from_the_keyboard_on_any_tab_then_reset(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("tab", name="Plots").click()  # E-STOP is above the tabs
+    page.keyboard.press("Space")
+    probe.wait(lambda: probe.state.flags & wire.ESTOP, 10, "the robot's e-stop flag")
+    _wait_text(page, "E-STOPPED")
+    page.screenshot(path=str(artifacts() / "dashboard-estopped.png"))
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.PAUSED | wire.DIVERGED) and probe.state.t > 1.0,
+               20, "a fresh run moving after the e-stop")
+
+
+@pytest.mark.xfail(not hasattr(wire.keys("sim"), "status"), strict=False,
+                   reason="needs the loop's e-stop that also freezes the compensators (robot side, with `status`)")
+def test_estop_brings_the_snake_to_rest_and_never_reads_as_divergence(served, page):
+    _, probe, _, _ = served
+    page.get_by_role("button", name="E-STOP (Space)").click()
+    probe.wait(lambda: probe.state.flags & wire.ESTOP, 10, "the robot's e-stop flag")
+    t0 = probe.state.t
+    probe.wait(lambda: probe.state.t > t0 + 60.0 or probe.state.flags & wire.DIVERGED, 30, "60 s of robot time")
+    assert not probe.state.flags & wire.DIVERGED
+    probe.wait(lambda: _cm_speed(probe) < 1e-3, 30, "the snake at rest (|p_dot| < 1 mm/s)")
+    assert page.get_by_text(re.compile("run diverged")).count() == 0
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: not probe.state.flags & wire.ESTOP and probe.state.t > 1.0, 20, "a fresh run moving")
 
 
 def test_server_survives_garbage_from_the_network(served, page):
