@@ -119,6 +119,13 @@ def bench_main(args) -> dict:
                 x50, (poses, frames, batches) = window(win)
                 out.update(target_x=50.0, achieved_x=x50, achieved_fraction_of_target=x50 / 50.0,
                            page_pose_updates_per_s=poses, page_frames_per_s=frames, page_message_batches_per_s=batches)
+                busy = _busy_core(600)  # page responsiveness at 50x with a second core busy
+                try:
+                    out["responsiveness"] = responsiveness(page, session, switches=8 if quick else 16,
+                                                           edits=4 if quick else 8)
+                finally:
+                    busy.kill()
+                    busy.wait()
                 session.put(wire.keys("sim").events, wire.encode_event("resume", scale=0))
                 time.sleep(1.0)
                 xfast, (poses_f, frames_f, _) = window(win)
@@ -148,11 +155,17 @@ def bench_main(args) -> dict:
               f"{100 * out['fast_no_browser_fraction_of_headless']:.0f}% of headless")
         print(f"  page at 50x: {poses:.1f} link-pose updates/s received, {frames:.1f} frames/s drawn "
               f"(software WebGL); at full speed: {poses_f:.1f} updates/s, {frames_f:.1f} frames/s")
+        r = out["responsiveness"]
+        for what, name in (("tab_switch", "tab switch (press -> painted)"),
+                           ("edit_applied", "edit -> applied (Enter -> params has it)")):
+            x = r[what]
+            print(f"  {name} at 50x, a second core busy: median {x['median_ms']:.0f} ms, p95 {x['p95_ms']:.0f} ms "
+                  f"(n = {x['n']}; target p95 <= 500 ms)")
     return out
 
 
 TABS = {  # tab -> text that only that tab shows (the tab has "answered" when it is laid out)
-    "Sim": "Time scale", "Gains": "K_tran [1/s]", "Plots": "h(p) — Fig. 4", "Analysis": "Controller:",
+    "Sim": "Time scale", "Gains": "Active controller:", "Plots": "h(p) — Fig. 4", "Analysis": "Controller:",
     "Robot": "plant alive", "Model": "φ0 placement",
 }
 ARM_JS = """

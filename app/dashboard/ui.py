@@ -73,6 +73,7 @@ class Dashboard:
         self._texts = {}
         self.last_stable = scenario if analysis_of(scenario).ok else None
         self.scene = SnakeScene(server)
+        self.scene_hz = SCENE_HZ
         self._build()
         self.applied(scenario)
         self.thread = threading.Thread(target=self._render_loop, name="dashboard-render", daemon=True)
@@ -315,13 +316,14 @@ class Dashboard:
         self.thread.join(timeout=2)
 
     def _render_loop(self):
-        next_plot = next_status = next_sync = 0.0
-        dt = 1.0 / SCENE_HZ
+        next_plot = next_status = next_sync = next_scene = 0.0
         self._pending_dirty = False
         while not self._stop.is_set():
             t0 = time.perf_counter()
             try:
-                self._push_scene()
+                if t0 >= next_scene:
+                    self._push_scene()
+                    next_scene = t0 + 1.0 / max(self.scene_hz, 0.5)
                 if t0 >= next_plot:
                     self.plots.push()
                     next_plot = t0 + 1.0 / PLOT_HZ
@@ -337,7 +339,7 @@ class Dashboard:
             except Exception:  # noqa: BLE001 - keep rendering
                 traceback.print_exc()
                 time.sleep(0.5)
-            self._stop.wait(max(0.0, dt - (time.perf_counter() - t0)))
+            self._stop.wait(0.02)
 
     def _push_scene(self):
         st = self.obs.state

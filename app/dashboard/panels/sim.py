@@ -17,6 +17,16 @@ def build(dash):
                                           hint="Number of links, Table I: 10 — applies on Reset"))
     dash.ctrl = gui.add_dropdown("Controller (on reset)", ("vhc", "pd"), initial_value=dash.sc.controller,
                                  hint="VHC (57)-(63) or the PD baseline (64)-(67) — applies on Reset")
+    rates = ("20 Hz", "10 Hz", "5 Hz", "2 Hz")
+    now = f"{dash.scene_hz:g} Hz"
+    dash.scene_rate = gui.add_dropdown("Scene updates", rates if now in rates else (now,) + rates, initial_value=now,
+                                       hint="Snake poses sent to the page per second. Each is a WebGL frame: on a "
+                                            "software renderer fewer frames keep the page answering quickly")
+
+    @dash.scene_rate.on_update
+    def _(ev):
+        dash.scene_hz = float(ev.target.value.split()[0])
+
     dash.continuous = gui.add_checkbox(
         "Apply while typing (sim only)", False, disabled=dash.real_robot,
         hint="Every keystroke that reads as a number applies at once. Off (and locked) with a real robot: "
