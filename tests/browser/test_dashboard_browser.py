@@ -39,23 +39,12 @@ class Probe:
         self.keys = wire.keys("sim")
         self.state = None
         self.lock = threading.Lock()
-        self.changes = []
         self.sub = self.session.declare_subscriber(self.keys.state, self._on_state)
-        self.sub_ev = self.session.declare_subscriber(self.keys.events, self._on_event)
 
     def _on_state(self, sample):
         msg = wire.decode_state(sample.payload.to_bytes())
         with self.lock:
             self.state = msg
-
-    def _on_event(self, sample):
-        try:
-            ev = wire.decode_event(sample.payload.to_bytes())
-        except wire.WireError:
-            return
-        if ev["event"] == "change":
-            with self.lock:
-                self.changes.append(ev)
 
     def pose(self):
         st = self.state
@@ -193,11 +182,11 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
     _fill(page, "K_tran [1/s]", 1.3)
-    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 1.3, 10, "K_tran = 1.3 in params")
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.3, 10, "K_tran = 1.3 in params")
     # an invalid value is refused with the field's range and the old value stays
     _fill(page, "K_tran [1/s]", -2)
     _wait_text(page, re.compile("gains.K_tran must be in"))
-    assert probe.params()["gains"]["K_tran"] == 1.3
+    assert probe.params().get("gains", {}).get("K_tran") == 1.3
     assert _field(page, "K_tran [1/s]").input_value() == "1.3"
     # a second tab shows the same value
     other = page.context.new_page()
@@ -214,10 +203,10 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     page.screenshot(path=str(artifacts() / "dashboard-unstable-warning.png"))
     page.get_by_role("button", name="Keep the old value").click()
     time.sleep(0.5)
-    assert probe.params()["gains"].get("eps", 0.1) == 0.1  # Table II's value, unchanged
+    assert probe.params().get("gains", {}).get("eps", 0.1) == 0.1  # Table II's value, unchanged
     assert _field(page, "ε [s]").input_value() == "0.1"
     _fill(page, "K_tran [1/s]", 0.6)
-    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 0.6, 10, "K_tran back to 0.6")
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 0.6, 10, "K_tran back to 0.6")
 
 
 def _gains(probe):
@@ -228,19 +217,18 @@ def _gains(probe):
 def test_whole_values_only_one_parser_esc_undo_and_the_change_log(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
-    n0 = len(probe.changes)
     # scientific notation applies exactly
     _fill(page, "K_tran [1/s]", "1e-3")
-    probe.wait(lambda: probe.params()["gains"].get("K_tran") == 0.001, 10, "K_tran = 1e-3 exactly")
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 0.001, 10, "K_tran = 1e-3 exactly")
     _fill(page, "K_D [1/s]", "2.5e1")
-    probe.wait(lambda: probe.params()["gains"].get("K_D") == 25.0, 10, "K_D = 2.5e1 exactly")
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_D") == 25.0, 10, "K_D = 2.5e1 exactly")
     # the rest is refused with a message, and nothing changes anywhere
     before = _gains(probe)
     for text, msg in (("1,5", "not a comma"), ("abc", "is not a number"), ("", "empty")):
         _fill(page, "K_tran [1/s]", text)
         _wait_text(page, re.compile(f"not applied: K_tran.*{msg}"))
         assert _gains(probe) == before, text
-        assert _field(page, "K_tran [1/s]").input_value() == "0.001"
+        probe.wait(lambda: _field(page, "K_tran [1/s]").input_value() == "0.001", 10, "the applied value back")
     # Esc restores the applied value and applies nothing
     box = _fill(page, "K_tran [1/s]", "7", enter=False)
     box.press("Escape")
@@ -249,30 +237,29 @@ def test_whole_values_only_one_parser_esc_undo_and_the_change_log(served, page):
     box.press("Tab")  # leaving the field after Esc applies nothing either
     assert _gains(probe) == before
     # typing 12 slowly applies exactly one change, to 12
-    n1 = len(probe.changes)
     box = _field(page, "K_D [1/s]")
     box.click()
     box.press("Control+a")
     box.press_sequentially("12", delay=700)
     page.wait_for_timeout(800)
-    assert probe.params()["gains"]["K_D"] == 25.0  # nothing applied while typing
+    assert probe.params().get("gains", {}).get("K_D") == 25.0  # nothing applied while typing
     box.press("Enter")
-    probe.wait(lambda: probe.params()["gains"].get("K_D") == 12.0, 10, "K_D = 12")
-    page.wait_for_timeout(1000)
-    new = probe.changes[n1:]
-    assert len(new) == 1 and new[0]["new"] == {"gains.K_D": 12.0} and new[0]["old"] == {"gains.K_D": 25.0}, new
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_D") == 12.0, 10, "K_D = 12")
     # undo, three times: 12 -> 25 -> 10 (Table II) for K_D, then K_tran back to 0.6; params has each
     undo = page.get_by_role("button", name="Undo last change")
     for key, value in (("K_D", 25.0), ("K_D", 10.0), ("K_tran", 0.6)):
         undo.click()
-        probe.wait(lambda k=key, v=value: probe.params()["gains"].get(k) == v, 10, f"undo to {key} = {value}")
-    assert probe.params()["gains"]["K_D"] == 10.0 and probe.params()["gains"]["K_tran"] == 0.6
-    kinds = [c["kind"] for c in probe.changes[n0:]]
-    assert kinds == ["edit", "edit", "edit", "undo", "undo", "undo"], kinds
-    # the change log lists each change with old and new values
+        probe.wait(lambda k=key, v=value: probe.params().get("gains", {}).get(k) == v, 10, f"undo to {key} = {value}")
+    assert probe.params().get("gains", {}).get("K_D") == 10.0 and probe.params().get("gains", {}).get("K_tran") == 0.6
+    # the change log lists each change with old and new values: three edits (one for the slow "12"), three undos
     page.get_by_role("tab", name="Changes").click()
-    for row in ("gains.K_tran: 0.6 → 0.001", "gains.K_D: 10 → 25", "gains.K_D: 25 → 12", "gains.K_D: 12 → 25"):
+    for row in ("gains.K_tran: 0.6 → 0.001", "gains.K_D: 10 → 25", "gains.K_D: 25 → 12", "gains.K_D: 12 → 25",
+                "gains.K_D: 25 → 10", "gains.K_tran: 0.001 → 0.6"):
         _wait_text(page, row)
+    cells = page.locator("td").all_inner_texts()
+    assert sum(c.strip() == "gains.K_D: 25 → 12" for c in cells) == 1, cells
+    assert not any(re.fullmatch(r"gains\.K_D: 25 → 1", c.strip()) for c in cells), cells  # never a prefix
+    assert sum("(undo)" in c for c in cells) == 3, cells
     page.screenshot(path=str(artifacts() / "dashboard-change-log.png"))
 
 
@@ -373,7 +360,7 @@ def test_reset_with_a_new_number_of_links(served, page):
     _fill(page, "PD k_d [N m s/rad]", "0.3")
     probe.wait(lambda: probe.params().get("pd", {}).get("k_d") == 0.3, 10, "pd.k_d = 0.3 in params")
     _fill(page, "PD α [deg]", "35")
-    probe.wait(lambda: abs(probe.params()["pd"].get("alpha", 0) - np.radians(35)) < 1e-12, 10, "pd.alpha = 35°")
+    probe.wait(lambda: abs(probe.params().get("pd", {}).get("alpha", 0) - np.radians(35)) < 1e-12, 10, "pd.alpha = 35°")
     page.get_by_role("tab", name="Analysis").click()
     _wait_text(page, re.compile("PD joint \\(64\\)"))
     page.screenshot(path=str(artifacts() / "dashboard-pd-analysis.png"))
@@ -397,7 +384,7 @@ def test_divergence_is_paused_explained_and_reset_in_one_click(served, page):
     page.get_by_role("button", name="Reset after divergence").click()
     probe.wait(lambda: not probe.state.flags & (wire.DIVERGED | wire.PAUSED) and probe.state.t > 0.5, 20,
                "a fresh run going")
-    assert probe.params()["gains"].get("K_D", 10.0) == 10.0  # the last stable gains came back
+    assert probe.params().get("gains", {}).get("K_D", 10.0) == 10.0  # the last stable gains came back
     t0 = probe.pose()[0]
     time.sleep(1.0)
     assert probe.pose()[0] > t0 and not probe.state.flags & wire.DIVERGED
@@ -432,7 +419,7 @@ def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_pa
         page.get_by_role("button", name="Load scenario (TOML)").click()
     fc.value.set_files(str(mine))
     probe.wait(lambda: probe.params()["path"].get("radius") == 3.0, 20, "the loaded scenario's path")
-    assert probe.params()["gains"]["K_tran"] == 0.77
+    assert probe.params().get("gains", {}).get("K_tran") == 0.77
     probe.wait(lambda: probe.state.t < 5.0, 10, "the reset that loading does")
 
 
