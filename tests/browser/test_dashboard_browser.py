@@ -345,6 +345,10 @@ def test_reset_with_a_new_number_of_links(served, page):
     probe.wait(lambda: probe.state.flags & wire.PAUSED, 10, "the paused flag")
     t_before = probe.pose()[0]
     assert t_before > 10.0
+    # the runtime's phi0 runaway limit (pi/2) also trips on PD's heading term k_theta * error from this start:
+    # lift it for this run (a robot-side rule, not the page's)
+    r = request(probe.session, probe.keys.params, {"set": {"limits.phi0_max": 10.0}}, 3.0)
+    assert r["ok"], r
     _fill(page, "N links (on reset)", 6)
     _select(page, "Controller (on reset)", "pd")
     page.get_by_role("button", name="Reset", exact=True).click()
