@@ -84,7 +84,14 @@ class EditWorkflow:
 
     # ---- fields
     def apply_fields(self, client, only=None):
-        """Apply every field with a pending edit (Enter / leaving the field / Apply)."""
+        """Apply every field with a pending edit (Enter / leaving the field / Apply).
+
+        Serialised: viser runs callbacks concurrently, and Enter followed by leaving the field
+        presses Apply twice; the second press must find nothing pending, not apply again."""
+        with self.dash.lock:
+            self._apply_fields(client, only)
+
+    def _apply_fields(self, client, only):
         bank = self.dash.bank
         for f in list(bank.pending()):
             if only is not None and f is not only:

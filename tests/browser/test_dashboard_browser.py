@@ -451,15 +451,18 @@ def test_estop_from_the_keyboard_on_any_tab_then_reset(served, page):
 def test_estop_brings_the_snake_to_rest_and_never_reads_as_divergence(served, page):
     _, probe, _, _ = served
     page.get_by_role("button", name="E-STOP (Space)").click()
-    probe.wait(lambda: probe.state.flags & wire.ESTOP, 10, "the robot's e-stop flag")
-    t0 = probe.state.t
-    probe.wait(lambda: probe.state.t > t0 + 60.0 or probe.state.flags & wire.DIVERGED, 30, "60 s of robot time")
-    assert not probe.state.flags & wire.DIVERGED
-    probe.wait(lambda: _cm_speed(probe) < 1e-3, 30, "the snake at rest (|p_dot| < 1 mm/s)")
-    assert page.get_by_text(re.compile("run diverged")).count() == 0
-    page.get_by_role("tab", name="Sim").click()
-    page.get_by_role("button", name="Reset", exact=True).click()
-    probe.wait(lambda: not probe.state.flags & wire.ESTOP and probe.state.t > 1.0, 20, "a fresh run moving")
+    try:
+        probe.wait(lambda: probe.state.flags & wire.ESTOP, 10, "the robot's e-stop flag")
+        t0 = probe.state.t
+        probe.wait(lambda: probe.state.t > t0 + 60.0 or probe.state.flags & wire.DIVERGED, 30, "60 s of robot time")
+        assert not probe.state.flags & wire.DIVERGED
+        probe.wait(lambda: _cm_speed(probe) < 1e-3, 30, "the snake at rest (|p_dot| < 1 mm/s)")
+        assert page.get_by_text(re.compile("run diverged")).count() == 0
+    finally:  # whatever the loop did, the next test gets a fresh run
+        page.get_by_role("tab", name="Sim").click()
+        page.get_by_role("button", name="Reset", exact=True).click()
+        probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.DIVERGED) and probe.state.t > 1.0, 20,
+                   "a fresh run moving")
 
 
 def test_server_survives_garbage_from_the_network(served, page):
