@@ -52,13 +52,15 @@ class ControllerSpec:
     pack: Callable  # scenario -> np.ndarray (the kernel's cp)
     description: str
     params: type | None = None  # its parameters' dataclass, read from the TOML table [<name>]
+    compensators: bool = True  # integrates the compensators (58): [limits] watches them for a runaway
 
 
 CONTROLLERS = {
     # the VHC's parameters come from several tables ([gait], [gains], [model], [speed_rule], [vhc])
     "vhc": ControllerSpec(CTRL_VHC, vhc_step, lambda sc: sc.vhc.pack(), "VHC maneuvering controller (57)-(63)"),
+    # PD's lam = omega t and phi0 = k_theta (heading error) are not compensators: no runaway check
     "pd": ControllerSpec(CTRL_PD, pd_step, lambda sc: sc.controller_params["pd"].pack(sc.robot.N),
-                         "PD baseline (64)-(67)", PDParams),
+                         "PD baseline (64)-(67)", PDParams, compensators=False),
 }
 
 

@@ -50,7 +50,7 @@ def _guard(fn):
 
 class SweepPanel:
     """The Sweep panel of one :class:`Dashboard` (``dash``): reads ``dash.sc``, sends a cell's gains
-    through the dashboard's edit workflow (``dash.edits.propose`` or ``dash.propose``)."""
+    through the dashboard's edit workflow (``dash.edits.propose``)."""
 
     def __init__(self, dash, tabs=None):
         self.dash = dash
@@ -196,7 +196,4 @@ class SweepPanel:
 
     def _propose(self, changes, client, label):
         """Like any edit on the page: validate, analyse, confirm if predicted unstable, send to params."""
-        edits = getattr(self.dash, "edits", None)
-        if edits is not None and hasattr(edits, "propose"):
-            return edits.propose(changes, client, tab="Sweep", label=label)
-        return self.dash.propose(changes, client, label)
+        return self.dash.edits.propose(changes, client, tab="Sweep", label=label)

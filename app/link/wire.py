@@ -92,8 +92,9 @@ def from_json_number(v):
     return v
 
 
-EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set",  # set: {"values": {"noise": {...}}}
-               "release")  # release: {"epoch": E}: the owning controller gives the robot up
+# set: {"values": {"noise": {...}}}; release: {"epoch": E}: the owning controller gives the robot up;
+# change: an entry of a dashboard's change log (who, t_robot, old, new)
+EVENT_NAMES = ("reset", "pause", "resume", "estop", "step", "set", "release", "change")
 MAX_EVENT_BYTES = 4096
 
 _ROBOT_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")

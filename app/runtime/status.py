@@ -16,10 +16,14 @@ LIM_LAMDOT, LIM_PHI0 = range(2)
 
 
 def limits_array(scenario):
-    """The engine's limits array of a scenario's [limits] table."""
+    """The engine's limits array of a scenario's [limits] table (no limits for a controller without
+    compensators, e.g. PD, whose phi0 is a heading term that may legitimately reach pi)."""
     import numpy as np
+
+    from snakevhc.control.controller import controller_spec
     lim = scenario.limits
-    out = np.zeros(2)
-    out[LIM_LAMDOT] = lim.lam_dot_max
-    out[LIM_PHI0] = lim.phi0_max
+    out = np.full(2, np.inf)
+    if controller_spec(scenario.controller).compensators:
+        out[LIM_LAMDOT] = lim.lam_dot_max
+        out[LIM_PHI0] = lim.phi0_max
     return out
