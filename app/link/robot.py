@@ -45,11 +45,11 @@ import random
 import numpy as np
 
 from snakevhc.app.link import wire
+from snakevhc.app.runtime.status import X_MAX
 
 DROP_REASONS = ("bad", "stale", "duplicate", "foreign", "other_epoch")
 BAD_INPUT_REASONS = frozenset({"bad", "foreign"})
 MAX_STEP = 100_000
-X_MAX = 1e6          # a plant state component beyond this is a runaway
 RING = 4096          # publication times kept for the recent-states window
 MAX_TOKENS = 256     # controller liveliness tokens remembered
 

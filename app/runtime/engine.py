@@ -30,6 +30,7 @@ from snakevhc.app.runtime.status import (
     STATUS_OK,
     STATUS_PHI0,
     STATUS_TEXT,
+    X_MAX,
 )
 from snakevhc.control.controller import controller_step
 from snakevhc.control.layout import CS_LAMDOT, CS_PHI0, CS_SIZE, TELE_SIZE, controller_workspace_size
@@ -131,7 +132,7 @@ def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_tru
             r[_REC_CS[j, 0]] = cs[_REC_CS[j, 1]]
         rk4_period(rp, x, ua, T, n_sub, ws_plant)
         for i in range(x.shape[0]):
-            if not math.isfinite(x[i]):
+            if not math.isfinite(x[i]) or abs(x[i]) > X_MAX:
                 return STATUS_NONFINITE, k + 1
         if abs(cs[CS_LAMDOT]) > limits[LIM_LAMDOT] or not math.isfinite(cs[CS_LAMDOT]):
             return STATUS_LAMDOT, k + 1

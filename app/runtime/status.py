@@ -1,12 +1,14 @@
 """Why a run stopped: the status codes of the compiled engine and their texts, in one place."""
 
+X_MAX = 1e6  # a plant state component beyond this (or non-finite) is a runaway: the run stops
+
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_LAMDOT = 2
 STATUS_PHI0 = 3
 STATUS_TEXT = {
     STATUS_OK: "ok",
-    STATUS_NONFINITE: "the plant state became non-finite",
+    STATUS_NONFINITE: "the plant state became non-finite (or left +-1e6)",
     STATUS_LAMDOT: "the speed compensator ran away (|lam_dot| above its limit)",
     STATUS_PHI0: "the head-angle compensator ran away (|phi0| above its limit)",
 }

@@ -376,14 +376,17 @@ def test_reset_with_a_new_number_of_links(served, page):
     page.screenshot(path=str(artifacts() / "dashboard-reset-6-links.png"))
 
 
-def test_divergence_is_paused_explained_and_reset_in_one_click(served, page):
+def test_divergence_stops_the_robot_is_explained_and_reset_in_one_click(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
     _fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
     _wait_text(page, "Predicted unstable")
     page.get_by_role("button", name="Apply anyway").click()
     _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s"), timeout=20_000)
-    probe.wait(lambda: probe.state.flags & wire.DIVERGED and probe.state.flags & wire.PAUSED, 10, "diverged+paused")
+    probe.wait(lambda: probe.state.flags & wire.DIVERGED, 10, "the robot's DIVERGED flag")
+    t_div = probe.state.t
+    time.sleep(0.5)
+    assert probe.state.flags & wire.DIVERGED and probe.state.t == t_div  # robot time stopped, zero torque held
     page.screenshot(path=str(artifacts() / "dashboard-diverged.png"))
     page.get_by_role("button", name="Reset after divergence").click()
     probe.wait(lambda: not probe.state.flags & (wire.DIVERGED | wire.PAUSED) and probe.state.t > 0.5, 20,

@@ -27,10 +27,15 @@ def _artifacts() -> pathlib.Path:
     return d
 
 
-def _params(session):
-    r = request(session, wire.keys("sim").params, {}, 3.0)
-    assert r["ok"], r
-    return r["scenario"]
+def _params(session, timeout=120.0):
+    """The live scenario, once the loop answers (a cold start compiles its kernels first)."""
+    t_end = time.monotonic() + timeout
+    while True:
+        r = request(session, wire.keys("sim").params, {}, 3.0)
+        if r["ok"] or time.monotonic() > t_end:
+            assert r["ok"], r
+            return r["scenario"]
+        time.sleep(0.5)
 
 
 def test_sweep_from_the_page_and_load_a_cell():
