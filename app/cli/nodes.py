@@ -86,7 +86,8 @@ def _open(args):
 
 def cmd_plant(args) -> int:
     from snakevhc.app.cli.main import load_checked
-    from snakevhc.app.link.zenoh.plant import PlantNode, torque_limit_error
+    from snakevhc.app.link.robot import torque_limit_error
+    from snakevhc.app.link.zenoh.plant import PlantNode
     sc = load_checked(args, "snakevhc plant")
     if not 0.0 <= args.drop_state < 1.0 or not 0 < args.watchdog < 1e3:
         print("snakevhc: error: --drop-state must be in [0, 1) and --watchdog in (0, 1000) s", file=sys.stderr)

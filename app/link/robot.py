@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import collections
 import math
-import random
 
 import numpy as np
 
@@ -54,9 +53,12 @@ RING = 4096          # publication times kept for the recent-states window
 MAX_TOKENS = 256     # controller liveliness tokens remembered
 
 
-def new_epoch() -> int:
-    """A random non-zero u32 run id."""
-    return random.SystemRandom().randrange(1, 2**32)
+def torque_limit_error(sc, allow_inf: bool) -> str | None:
+    """Why a robot may not run with this scenario's torque limit (``robot.u_max``), or None."""
+    if allow_inf or math.isfinite(sc.robot.u_max):
+        return None
+    return ("robot.u_max is infinite: a plant node needs a finite torque limit (--set robot.u_max=...); "
+            "--no-torque-limit runs without one (simulation only)")
 
 
 def runaway(x, limit: float = X_MAX) -> bool:
@@ -65,30 +67,11 @@ def runaway(x, limit: float = X_MAX) -> bool:
     return not bool(np.all(np.isfinite(x))) or bool(np.any(np.abs(x) > limit))
 
 
-class LogLimiter:
-    """Rate-limited log lines: the first of a kind at once, then one summary per ``every`` s."""
-
-    def __init__(self, every: float = 5.0):
-        self.every = float(every)
-        self.last: dict[str, float] = {}
-        self.held: dict[str, int] = collections.Counter()
-
-    def __call__(self, kind: str, msg: str, now: float) -> str | None:
-        """The line to print now, or None (counted into the next summary of that kind)."""
-        t = self.last.get(kind)
-        if t is not None and now - t < self.every:
-            self.held[kind] += 1
-            return None
-        self.last[kind] = now
-        n = self.held.pop(kind, 0)
-        return msg + (f" (+{n} more since)" if n else "")
-
-
 class RunControl:
     """pause, step n, e-stop latch, reset request and divergence of one run (see the module docstring)."""
 
     def __init__(self, paused: bool = False, epoch: int | None = None):
-        self.epoch = epoch or new_epoch()
+        self.epoch = epoch or wire.new_epoch()
         self.paused = bool(paused)
         self.steps_left = 0
         self.estop = False
@@ -136,7 +119,7 @@ class RunControl:
 
     def reset(self, paused=None, epoch: int | None = None) -> None:
         """A new run: new epoch, e-stop and divergence cleared, no steps pending."""
-        self.epoch = epoch or new_epoch()
+        self.epoch = epoch or wire.new_epoch()
         self.estop = False
         self.diverged = None
         self.saturated = False
@@ -209,16 +192,23 @@ class RobotLink(RunControl):
         self.wd_tripped = False
         self.wd_trips = 0
         self.sat_periods = 0
+        self.missed = 0              # real time: periods whose tick came before the answer to the last state
+        self.pub_period = None       # (period index, robot epoch) of the latest new state
         self.zero = np.zeros(self.n_joints)
 
     # ---- states out
-    def publish(self, now: float) -> tuple[int, int]:
-        """A new state is published now: (its seq, its flags). Clears BAD_INPUT."""
+    def publish(self, now: float, period: int | None = None) -> tuple[int, int]:
+        """A new state (of robot period ``period``) is published now: (its seq, its flags). Clears BAD_INPUT."""
         flags = self.flags()
+        self.pub_period = (period, self.epoch)
         self.seq += 1
         self.pub[self.seq % RING] = self.first_pub = now
         self.bad_since = False
         return self.seq, flags
+
+    def published(self, period: int) -> bool:
+        """The state of robot period ``period`` of this epoch is out already (one new state per period)."""
+        return self.seq >= self.seq0 and self.pub_period == (period, self.epoch)
 
     def republish(self, now: float) -> int:
         """The current state is re-sent now (same seq, current flags): its publication time is refreshed."""
@@ -344,6 +334,21 @@ class RobotLink(RunControl):
         self.sat_periods += self.saturated
         return np.clip(u, -self.u_max, self.u_max)
 
+    def period(self, now: float) -> np.ndarray:
+        """One period runs now: the torques to apply (see ``torque``); counts a real-time miss when
+        no answer to the latest state has arrived by this tick (the held command or none applies)."""
+        u = self.torque(now)
+        self.advanced(1)
+        if not self.lockstep and (self.latest is None or self.latest[1] != self.seq):
+            self.missed += 1
+        return u
+
+    def take_notes(self) -> list:
+        """The (kind, message) notes since the last call, for the adapter's log."""
+        out = list(self.notes)
+        self.notes.clear()
+        return out
+
     def reset(self, paused=None, epoch: int | None = None, n_joints: int | None = None,
               u_max: float | None = None) -> None:
         """A new robot epoch; state seq continues, commands of earlier epochs become ``other_epoch``."""
@@ -371,3 +376,10 @@ class RobotLink(RunControl):
                                "periods": self.sat_periods},
                 "periods": self.periods, "steps_left": self.steps_left, "started": self.started,
                 "diverged": self.diverged, "mode": "lockstep" if self.lockstep else "realtime"}
+
+    def summary(self, periods: int, missed: int = 0) -> dict:
+        """Counters of the whole node run for its exit line and record (``missed``: the clock's overruns)."""
+        missed += self.missed
+        return dict(periods=periods, missed=missed, miss_share=missed / periods if periods else 0.0,
+                    watchdog_trips=self.wd_trips, drops=dict(self.drops),
+                    **{k: self.drops[k] for k in ("bad", "stale", "duplicate", "foreign")})

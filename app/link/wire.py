@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import re
 import struct
 from dataclasses import dataclass, field
@@ -400,6 +401,11 @@ def flag_names(flags: int) -> list[str]:
 
 
 # -- header, epochs and liveliness (controller side of the link) --------------------------------
+
+def new_epoch() -> int:
+    """A random non-zero u32 run id (header ``epoch``)."""
+    return random.SystemRandom().randrange(1, 2**32)
+
 
 def peek_header(buf):
     """(type, n, flags, epoch, seq, t) of any schema-1 message; WireError if the header is unusable.

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from snakevhc.app.link import wire
+from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.link.robot import (
     BAD_INPUT_REASONS,
     DROP_REASONS,
     MAX_STEP,
-    LogLimiter,
     RobotLink,
     RunControl,
     runaway,
@@ -231,11 +231,25 @@ def test_status_report_is_json_and_names_every_reason():
     assert wire.decode_status(wire.encode_status("sim", inf.status(0.0, 0.0)))["saturation"]["u_max"] is None
 
 
-def test_log_limiter_summarises_a_flood():
-    lim = LogLimiter(every=5.0)
-    out = [lim("watchdog", "trip", t * 0.1) for t in range(200)]
-    lines = [o for o in out if o]
-    assert len(lines) == 4 and lines[1] == "trip (+49 more since)"
+def test_a_flood_of_notes_is_rate_limited():
+    lines, now = [], [0.0]
+    log = RateLimitedLog(lines.append, interval=5.0, clock=lambda: now[0])
+    for k in range(200):
+        now[0] = k * 0.1
+        log.note("watchdog", "trip")
+    assert len(lines) == 4 and lines[1] == "trip (49 more in 5.0 s)" and log.summary() == "watchdog 200"
+
+
+def test_period_counts_real_time_misses_and_records_the_publication_period():
+    lk = link()
+    assert not lk.published(0)
+    seq, _ = lk.publish(0.0, period=0)
+    assert lk.published(0) and not lk.published(1)
+    lk.period(0.001)  # no answer yet: a miss
+    assert lk.missed == 1 and lk.summary(1)["missed"] == 1
+    assert lk.on_cmd(cmd(1, seq, [0.1, 0.0, 0.2]), 0.002) is None
+    lk.period(0.003)  # the answer to the latest state arrived: no miss
+    assert lk.missed == 1 and lk.summary(2, missed=3)["missed"] == 4
 
 
 def test_history_round_trip():

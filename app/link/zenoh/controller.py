@@ -51,7 +51,7 @@ class ControllerNode:
         self.log = RateLimitedLog(self.say, interval=report_every or 5.0)
         Controller(scenario).step(Plant(scenario).measure(), 0.0)  # compile the kernels before the first state
         self._hold = "hold" in inspect.signature(Controller.step).parameters
-        self.epoch, self.seq, self.tseq = zs.new_epoch(), 0, 0
+        self.epoch, self.seq, self.tseq = wire.new_epoch(), 0, 0
         self.tokens = claim(session, self.keys, self.epoch, wait, self.say, self.stop)
         self.link, self.lat = ControllerLink(self.N, scenario.control_period), LatencyRing()
         self.dec, self.enc, self.zero = wire.StateDecoder(self.N), wire.CmdEncoder(self.N - 1), np.zeros(self.N - 1)

@@ -8,15 +8,14 @@ and scouting is always forced off unless the file turns it on explicitly.
 
 A client (the controller by default) waits for its router and reconnects: ``connect``
 timeout -1, no exit on failure, retry every 0.1-0.5 s, with or without a config file (keys
-the file sets itself are kept). The helpers at the end (new_epoch, publisher, serve) are
-what every node adapter shares.
+the file sets itself are kept). The helpers at the end (log, publisher, serve) are what
+every node adapter shares.
 """
 from __future__ import annotations
 
 import gc
 import json
 import os
-import random
 import signal
 import sys
 import threading
@@ -189,11 +188,6 @@ def session_from_args(args) -> zenoh.Session:
 def log(msg: str) -> None:
     """One log line on stderr."""
     print(msg, file=sys.stderr, flush=True)
-
-
-def new_epoch() -> int:
-    """A random non-zero u32 run id (wire header ``epoch``)."""
-    return random.SystemRandom().randrange(1, 2**32)
 
 
 def publisher(session, key):

@@ -27,26 +27,42 @@ def sleep_until(target: float) -> None:
         _sleep(0)
 
 
-def bare_timer(seconds: float, period: float = 1e-3, out=None):
-    """Baseline: tick at ``period`` for ``seconds`` doing nothing else; per-tick lateness [s].
+class PeriodClock:
+    """A wall-clock tick every ``period`` s on ``sleep_until``; a tick later than a whole
+    period moves the schedule (the periods it skipped are counted in ``missed``)."""
 
-    The same ``sleep_until`` a real-time loop uses, and the same re-anchoring rule: a tick
-    later than a whole period moves the schedule (counted as missed periods). Returns
-    (late array, missed periods).
+    def __init__(self, period: float):
+        self.period = float(period)
+        self.missed = 0
+        self.tick = _now()
+
+    def restart(self) -> None:
+        """The next tick is one period from now (after a pause)."""
+        self.tick = _now()
+
+    def wait(self) -> tuple[float, float]:
+        """Sleep until the next tick: (now, how late this tick is [s])."""
+        self.tick += self.period
+        sleep_until(self.tick)
+        now = _now()
+        late = now - self.tick
+        if late > self.period:
+            self.missed += int(late / self.period)
+            self.tick = now
+        return now, late
+
+
+def bare_timer(seconds: float, period: float = 1e-3, out=None):
+    """Baseline: PeriodClock ticking for ``seconds`` doing nothing else; per-tick lateness [s].
+
+    The same clock a real-time loop uses. Returns (late array, missed periods).
     """
     n = max(1, int(round(seconds / period)))
     late = out if out is not None and len(out) >= n else [0.0] * n
-    missed = 0
-    t0 = _now()
+    clock = PeriodClock(period)
     for k in range(n):
-        target = t0 + (k + 1) * period
-        sleep_until(target)
-        d = _now() - target
-        late[k] = d
-        if d > period:
-            missed += int(d / period)
-            t0 = _now() - (k + 1) * period
-    return late, missed
+        late[k] = clock.wait()[1]
+    return late, clock.missed
 
 
 class LatencyRing:
@@ -64,5 +80,13 @@ class LatencyRing:
         return self.buf[:min(self.n, len(self.buf))]
 
     def ms(self, q) -> list:
+        """Percentiles ``q`` of the kept latencies in ms (NaN if none)."""
         v = self.values()
         return (np.percentile(v, q) * 1e3).tolist() if len(v) else [float("nan")] * len(q)
+
+    def summary(self) -> dict:
+        """Sample count and p50 / p99 / p99.9 / max in ms, as a node's exit record reports them."""
+        v = self.values()
+        p50, p99, p999 = self.ms([50, 99, 99.9])
+        return dict(latency_samples=len(v), latency_ms_p50=p50, latency_ms_p99=p99, latency_ms_p999=p999,
+                    latency_ms_max=float(v.max() * 1e3) if len(v) else float("nan"))
