@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from snakevhc.sim.jit import njit
-
 from snakevhc.sim.kernels import relative_link_velocities, viscous_force
 
 

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from snakevhc.sim.jit import njit
-from snakevhc.sim.layout import (  # noqa: E402,F401 - the packed layout lives in sim.layout
+from snakevhc.sim.layout import (  # the packed layout lives in sim.layout
     RP_CN,
     RP_CT,
     RP_FK,
@@ -27,7 +27,6 @@ from snakevhc.sim.layout import (  # noqa: E402,F401 - the packed layout lives i
     RP_MUN,
     RP_MUT,
     RP_N,
-    RP_UMAX,
     RP_VEPS,
     idx_p,
     idx_p_dot,

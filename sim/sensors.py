@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from snakevhc.sim.jit import njit
 
 
@@ -49,7 +50,7 @@ def measure(N, l, x, n_theta, n_p, y):
 
 
 @njit()
-def reconstruct(N, l, y, th, thd, p, pd):
+def reconstruct(N, l, y, th, thd, p, pdot):
     """Remark 9.3: theta = H phi + e theta_N, p = (x_N, y_N) - (l/N) [e^T H A cos; e^T H A sin](theta), and rates."""
     th[N - 1] = y[N - 1]
     thd[N - 1] = y[2 * N + 1]
@@ -72,8 +73,8 @@ def reconstruct(N, l, y, th, thd, p, pd):
         sdy += wgt * (c0 * thd[j] + c1 * thd[j + 1])
     p[0] = y[N] - sx
     p[1] = y[N + 1] - sy
-    pd[0] = y[2 * N + 2] - sdx
-    pd[1] = y[2 * N + 3] - sdy
+    pdot[0] = y[2 * N + 2] - sdx
+    pdot[1] = y[2 * N + 3] - sdy
 
 
 def measure_np(N, l, x, n_theta=None, n_p=None):
@@ -86,6 +87,6 @@ def measure_np(N, l, x, n_theta=None, n_p=None):
 
 def reconstruct_np(N, l, y):
     """Convenience wrapper returning theta, theta_dot, p, p_dot."""
-    th, thd, p, pd = np.zeros(N), np.zeros(N), np.zeros(2), np.zeros(2)
-    reconstruct(N, l, np.asarray(y, float), th, thd, p, pd)
-    return th, thd, p, pd
+    th, thd, p, pdot = np.zeros(N), np.zeros(N), np.zeros(2), np.zeros(2)
+    reconstruct(N, l, np.asarray(y, float), th, thd, p, pdot)
+    return th, thd, p, pdot

@@ -12,11 +12,11 @@ def split_state(x, N):
 def initial_state(N, theta=0.0, p=(-4.0, 1.0), theta_dot=0.0, p_dot=(0.0, 0.0)):
     """A state vector from link angles (scalar or N), CM position and their rates."""
     x = np.zeros(2 * N + 4)
-    th, pp, thd, pd = split_state(x, N)
+    th, pp, thd, pdot = split_state(x, N)
     th[:] = theta
     pp[:] = p
     thd[:] = theta_dot
-    pd[:] = p_dot
+    pdot[:] = p_dot
     return x
 
 

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from snakevhc.app.cli.supervisor import die_with_parent
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
 from snakevhc.control.layout import TELE_SIZE
@@ -25,11 +26,11 @@ NS = (4, 10, 20, 50)
 
 
 @njit()
-def _controller_loop(cp, th, thd, p, pd, cs0, kind, pdata, hint, T, u, tele, ws, reps):
+def _controller_loop(cp, th, thd, p, pdot, cs0, kind, pdata, hint, T, u, tele, ws, reps):
     cs = cs0.copy()
     for _ in range(reps):
         cs[:] = cs0
-        vhc_step(cp, th, thd, p, pd, cs, 0.0, T, kind, pdata, hint, u, tele, ws)
+        vhc_step(cp, th, thd, p, pdot, cs, 0.0, T, kind, pdata, hint, u, tele, ws)
     return u[0]
 
 
@@ -50,38 +51,38 @@ def _median_us(fn, reps: int, rounds: int) -> float:
     return float(np.median(ts))
 
 
+def _bench_n(N: int, quick: bool, rounds: int) -> dict:
+    """Controller, compiled period and plain-numpy period cost [us] with N links."""
+    sc, sim = _steady(N, 2.0 if quick else 20.0)
+    # reconstructed measurement at the steady state
+    y = measure_np(N, sc.robot.l, sim.x)
+    th, thd, p, pdot = reconstruct_np(N, sc.vhc.model.l, y)
+    cp, cs0 = sc.vhc.pack(), sim.cs.copy()
+    u, tele, ws, hint = np.zeros(N - 1), np.zeros(TELE_SIZE), controller_workspace(N), np.zeros(HINT_SIZE)
+    args = (cp, th, thd, p, pdot, cs0, sc.path.kind, sc.path.data(), hint, sc.control_period, u, tele, ws)
+    _controller_loop(*args, 10)
+    ctrl_us = _median_us(lambda r: _controller_loop(*args, r), 2000 if quick else 20000, rounds)
+    period_us = _median_us(lambda r: sim.advance(r), 1000 if quick else 10000, rounds)
+    # plain numpy: the dense reference controller and the dense model, one period
+    x, cs, T, rp = sim.x.copy(), sim.cs.copy(), sc.control_period, sc.robot
+
+    def numpy_period(r):
+        nonlocal x, cs
+        for _ in range(r):
+            yy = measure_np(N, rp.l, x)
+            a, b, c, d = reconstruct_np(N, sc.vhc.model.l, yy)
+            uu, cs, _ = vhc_reference(sc.vhc, sc.path, a, b, c, d, cs, T)
+            x = model.rk4_period(x, uu, rp, T, sc.substeps)
+
+    numpy_us = _median_us(numpy_period, 20 if quick else 200, 3 if quick else 5)
+    return {"controller_us": ctrl_us, "period_us": period_us, "numpy_period_us": numpy_us,
+            "speedup_vs_numpy": numpy_us / period_us}
+
+
 def bench_core(quick: bool = False) -> dict:
     """The figures of ``snakevhc bench`` (see the README)."""
     rounds = 5 if quick else 15
-    out = {"N": {}}
-    for N in NS:
-        sc, sim = _steady(N, 2.0 if quick else 20.0)
-        # reconstructed measurement at the steady state
-        y = measure_np(N, sc.robot.l, sim.x)
-        th, thd, p, pd = reconstruct_np(N, sc.vhc.model.l, y)
-        cp, cs0 = sc.vhc.pack(), sim.cs.copy()
-        u, tele, ws, hint = np.zeros(N - 1), np.zeros(TELE_SIZE), controller_workspace(N), np.zeros(HINT_SIZE)
-        args = (cp, th, thd, p, pd, cs0, sc.path.kind, sc.path.data(), hint, sc.control_period, u, tele, ws)
-        _controller_loop(*args, 10)
-        ctrl_us = _median_us(lambda r: _controller_loop(*args, r), 2000 if quick else 20000, rounds)
-        period_us = _median_us(lambda r: sim.advance(r), 1000 if quick else 10000, rounds)
-        # plain numpy: the dense reference controller and the dense model, one period
-        x = sim.x.copy()
-        cs = sim.cs.copy()
-        T = sc.control_period
-        rpb = sc.robot
-
-        def numpy_period(r):
-            nonlocal x, cs
-            for _ in range(r):
-                yy = measure_np(N, rpb.l, x)
-                a, b, c, d = reconstruct_np(N, sc.vhc.model.l, yy)
-                uu, cs, _ = vhc_reference(sc.vhc, sc.path, a, b, c, d, cs, T)
-                x = model.rk4_period(x, uu, rpb, T, sc.substeps)
-
-        numpy_us = _median_us(numpy_period, 20 if quick else 200, 3 if quick else 5)
-        out["N"][str(N)] = {"controller_us": ctrl_us, "period_us": period_us,
-                            "numpy_period_us": numpy_us, "speedup_vs_numpy": numpy_us / period_us}
+    out = {"N": {str(N): _bench_n(N, quick, rounds) for N in NS}}
     out["period_growth_10_to_50"] = out["N"]["50"]["period_us"] / out["N"]["10"]["period_us"]
     # the paper's 600 s circle, warm (compiled) and cold (a fresh process with an empty JIT cache)
     sc = load_scenario("paper-circle", ["duration=60"] if quick else [])
@@ -102,7 +103,8 @@ def _cold_run(duration: float) -> float:
                 "from snakevhc.app.runtime.simulation import simulate; from snakevhc.app.scenario import load_scenario;"
                 f"simulate(load_scenario('paper-circle', ['duration={duration}', 'window_start={duration / 2}']));"
                 "print(time.perf_counter() - t0)")
-        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                           preexec_fn=die_with_parent())  # a killed bench leaves no child behind
         return float(r.stdout.strip().splitlines()[-1])
 
 

@@ -15,42 +15,30 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from snakevhc.app.cli.supervisor import Supervisor, free_port
 
 
 def _pair(tmp: Path, plant_args, seconds_timeout: float):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    """A plant and a controller process on a loopback port (supervised: they die with the bench)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
     rt = os.environ.get("SNAKEVHC_BENCH_RT_PRIORITY")
     extra = ["--rt-priority", rt] if rt else []
-    cli = [sys.executable, "-m", "snakevhc.app.cli"]
-    logs = [open(tmp / "plant.log", "w"), open(tmp / "controller.log", "w")]
-    plant = subprocess.Popen(cli + ["plant", "paper-circle", "--no-torque-limit", "--listen", ep, "--record", str(tmp / "plant.npz"),
-                                    *plant_args, *extra], stdout=logs[0], stderr=logs[0])
-    ctl = subprocess.Popen(cli + ["controller", "paper-circle", "--connect", ep, "--record", str(tmp / "ctl.npz"),
-                                  *extra], stdout=logs[1], stderr=logs[1])
-    try:
-        plant.wait(seconds_timeout)
-    finally:
-        for p in (plant, ctl):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+    with open(tmp / "plant.log", "w") as plant_log, open(tmp / "controller.log", "w") as ctl_log, \
+            Supervisor(grace_s=10.0) as sup:
+        plant = sup.start("plant", "snakevhc.app.cli", "plant", "paper-circle", "--no-torque-limit", "--listen", ep,
+                          "--record", tmp / "plant.npz", *plant_args, *extra, stdout=plant_log, stderr=plant_log)
+        sup.start("controller", "snakevhc.app.cli", "controller", "paper-circle", "--connect", ep,
+                  "--record", tmp / "ctl.npz", *extra, stdout=ctl_log, stderr=ctl_log)
+        try:
+            plant.wait(seconds_timeout)
+        except subprocess.TimeoutExpired:
+            pass
     if plant.returncode != 0:
         raise RuntimeError(f"plant exited with {plant.returncode}: {(tmp / 'plant.log').read_text()[-2000:]}")
     return np.load(tmp / "plant.npz"), np.load(tmp / "ctl.npz")

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from snakevhc.app.runtime.fields import TELEMETRY_FIELDS
 from snakevhc.sim.layout import measurement_layout, measurement_size
 
 SCHEMA_VERSION = 1
@@ -69,8 +70,6 @@ CTRL_UNUSABLE = 1 << 2       # the controller could not use the state it answers
 CTRL_FLAGS_MASK = 0x07
 
 # telemetry fields, in payload order: schema 1's 29, then appended ones (app.runtime.fields)
-from snakevhc.app.runtime.fields import TELEMETRY_FIELDS  # noqa: E402
-
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
 # JSON has no infinity: +-inf travel as +-JSON_INF (params, scenario TOML, dashboards)

@@ -100,7 +100,7 @@ def build_points(d: dict) -> PointsPath:
 def _preset_builder(kind, fn):
     def build(d):
         kw = {}
-        for k, v in d.items():
+        for k in d:
             if k in PAIR_KEYS:
                 kw[k] = _pair(d, k, None)
             elif k == "reverse":

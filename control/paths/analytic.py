@@ -32,7 +32,7 @@ class Circle(Path):
         s = self.direction
         return float(s * (d @ d - self.radius**2)), s * 2.0 * d, s * 2.0 * np.eye(2)
 
-    def reversed(self) -> "Circle":
+    def reversed(self) -> Circle:
         """The same circle travelled the other way (h changes sign; direction = -1 is counter-clockwise)."""
         return Circle(self.radius, self.center, -self.direction)
 
@@ -84,7 +84,7 @@ class Line(Path):
     def distance(self, P):
         return np.abs((np.asarray(P, float) - np.asarray(self.point)) @ self.normal)
 
-    def reversed(self) -> "Line":
+    def reversed(self) -> Line:
         """The same line travelled the other way."""
         return Line(self.point, (self.heading + 2 * math.pi) % (2 * math.pi) - math.pi)
 
@@ -120,7 +120,7 @@ class Ellipse(Path):
         return np.array([self.center[0], self.center[1], self.a, self.b,
                          math.cos(self.angle), math.sin(self.angle), self.direction], dtype=np.float64)
 
-    def reversed(self) -> "Ellipse":
+    def reversed(self) -> Ellipse:
         """The same ellipse travelled the other way (h changes sign)."""
         return Ellipse(self.a, self.b, self.center, self.angle, -self.direction)
 

@@ -79,7 +79,8 @@ def sine(amplitude=1.0, wavelength=8.0, periods=2.0, start=(0.0, 0.0), heading=0
 
 def s_curve(radius=2.0, turn=math.pi / 2, lead=2.0, start=(0.0, 0.0), heading=0.0, reverse=False,
             spacing=SPACING) -> PointsPath:
-    """Straight ``lead``, arc of ``radius`` turning left by ``turn`` [rad], the same turning right, straight ``lead``."""
+    """Straight ``lead``, an arc of ``radius`` turning left by ``turn`` [rad], the same turning right,
+    straight ``lead``."""
     R, turn, lead = _check("radius", radius), _check("turn", turn), _check("lead", lead)
     if turn > math.pi:
         raise ValueError(f"path.turn must be at most pi (a half turn), got {turn}")

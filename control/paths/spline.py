@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from snakevhc.control.paths.base import KIND_SPLINE, Path
-from snakevhc.control.paths.spline_kernel import spline_distance, spline_eval, spline_eval_many, spline_locate
 from snakevhc.control.paths.fit import SAMPLES
+from snakevhc.control.paths.spline_kernel import spline_distance, spline_eval, spline_eval_many, spline_locate
 from snakevhc.control.paths.validation import PathError, validate_points
 
 
@@ -104,7 +104,7 @@ class PointsPath(Path):
         """(arc length, signed curvature) along the fitted curve."""
         return self._fit.arclen.copy(), self._fit.kappa.copy()
 
-    def reversed(self) -> "PointsPath":
+    def reversed(self) -> PointsPath:
         """The same curve travelled the other way (h changes sign)."""
         pts = self.points[::-1]
         if self.closed:

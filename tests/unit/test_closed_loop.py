@@ -24,7 +24,7 @@ def test_paper_circle_reproduces_table3_test0(circle):
 
 def test_vhc_constraint_error_decays_exponentially(circle):
     """Stage 1: the shape error of (13) obeys e'' + K_D e' + K_P e = 0 (poles -1.13, -8.87)."""
-    t, e = circle.column("t"), circle.column("shape_err")
+    e = circle.column("shape_err")
     e0 = e[0]
     assert e0 > 0.5
     for ts in (2.0, 4.0, 6.0):

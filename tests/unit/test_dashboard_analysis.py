@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from snakevhc.control.analysis import analyse, gamma6, integrator_loop
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.scenario import load_scenario
+from snakevhc.control.analysis import analyse, gamma6, integrator_loop
 
 
 @pytest.fixture(scope="module")

@@ -37,7 +37,8 @@ def test_identities_of_the_errata():
     _, _, _, _, _, V, _ = chain_matrices(7)
     th = np.random.default_rng(0).normal(size=7)
     dth = th[:, None] - th[None, :]
-    np.testing.assert_allclose(model.mass_matrix(th, rp), rp.J * np.eye(7) + rp.m * rp.l**2 * V * np.cos(dth), atol=1e-14)
+    np.testing.assert_allclose(model.mass_matrix(th, rp), rp.J * np.eye(7) + rp.m * rp.l**2 * V * np.cos(dth),
+                               atol=1e-14)
     np.testing.assert_allclose(model.coriolis_matrix(th, rp), rp.m * rp.l**2 * V * np.sin(dth), atol=1e-14)
 
 
@@ -103,7 +104,7 @@ def test_remark_9_3_reconstruction():
     rp = RobotParams(N=9)
     rng = np.random.default_rng(7)
     x = random_state(rng, 9)
-    th, p, thd, pd = split_state(x, 9)
+    th, p, thd, pdot = split_state(x, 9)
     y = measure_np(9, rp.l, x)
     # the head link's centre is where the kinematics put it
     X, Y = link_positions(th, p, rp.l)
@@ -112,7 +113,7 @@ def test_remark_9_3_reconstruction():
     np.testing.assert_allclose(a, th, atol=1e-12)
     np.testing.assert_allclose(b, thd, atol=1e-12)
     np.testing.assert_allclose(c, p, atol=1e-12)
-    np.testing.assert_allclose(d, pd, atol=1e-12)
+    np.testing.assert_allclose(d, pdot, atol=1e-12)
     # configuration noise goes through the sensors and comes back exactly
     n_th, n_p = rng.normal(size=9) * 0.07, rng.normal(size=2) * 0.1
     a, _, c, _ = reconstruct_np(9, rp.l, measure_np(9, rp.l, x, n_th, n_p))

@@ -37,7 +37,8 @@ def test_jit_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch):
     from snakevhc.sim import jit
     for d in ("sim", "control"):
         shutil.copytree(ROOT / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(ROOT / "app" / "runtime", tmp_path / "app" / "runtime", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "app" / "runtime", tmp_path / "app" / "runtime",
+                    ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(jit, "_HERE", tmp_path / "sim")
     k0 = jit._source_key()
     assert jit._source_key() == k0

@@ -1,4 +1,4 @@
-"""The VHC with the paper's gains follows every preset and drawn paths (issue: paths)."""
+"""The VHC with the paper's gains follows every preset and drawn paths."""
 from __future__ import annotations
 
 import math
@@ -75,7 +75,7 @@ def test_preset_or_drawn_path_converges_from_off_the_path(name):
 
 
 def test_drawn_blob_600s_converges_travels_in_point_order_and_stays():
-    """The issue's example: 8 hand-placed points around a 3 m x 2 m blob, 600 s."""
+    """8 hand-placed points around a 3 m x 2 m blob, 600 s."""
     path_d = {"kind": "points", "points": BLOB, "closed": True}
     res = _run(path_d, (-3.0, 1.0), 0.0, 600.0)
     _bounded(res)

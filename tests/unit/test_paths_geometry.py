@@ -10,8 +10,18 @@ from hypothesis import strategies as st
 
 from snakevhc.app.scenario import ScenarioError, build_path, from_dict, load_scenario
 from snakevhc.control.paths import (
-    HINT_SIZE, KIND_SPLINE, Circle, Ellipse, Line, PathError, PointsPath, path_eval, rounded_rectangle, s_curve,
-    sine, validate_points,
+    HINT_SIZE,
+    KIND_SPLINE,
+    Circle,
+    Ellipse,
+    Line,
+    PathError,
+    PointsPath,
+    path_eval,
+    rounded_rectangle,
+    s_curve,
+    sine,
+    validate_points,
 )
 from snakevhc.control.paths.spline_kernel import HDR
 from snakevhc.control.paths.validation import ACCURATE_TURN_RADIUS, MIN_TURN_RADIUS
