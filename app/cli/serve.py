@@ -74,7 +74,7 @@ def start_loop(sup: Supervisor, args, endpoint: str) -> None:
     """Child processes that simulate the robot and run its controller, listening on endpoint."""
     ov = sum((["--set", o] for o in args.overrides), [])
     if args.sim_mode == "local":
-        sup.start("simulation", "snakevhc.app.link.zenoh.local", "--robot", args.robot, "--scenario", args.scenario,
+        sup.start("simulation", "snakevhc.app.cli.local", "--robot", args.robot, "--scenario", args.scenario,
                   *ov, "--scale", str(args.scale), "--publish-hz", str(args.publish_hz), "--listen", endpoint)
         return
     for name, cmd in zip(("plant", "controller"), node_commands(args, endpoint, ov)):

@@ -89,15 +89,15 @@ def duration(text: str) -> float:
     return v
 
 
-MAX_SCALE = 1000.0  # the local loop's limit (app/link/zenoh/local.py, scale_value); a test keeps them equal
-
-
 def time_scale(text: str) -> float:
-    """A time scale: 0 (as fast as possible) or in [0.01, MAX_SCALE]."""
+    """A time scale, by the local loop's own rule (app.link.robot.scale_value)."""
+    from snakevhc.app.link.robot import MAX_SCALE, scale_value
     v = _number(text)
-    if v != 0.0 and not 0.01 <= v <= MAX_SCALE:
-        raise argparse.ArgumentTypeError(f"must be 0 (as fast as possible) or in [0.01, {MAX_SCALE:g}], got {text}")
-    return v
+    try:
+        return scale_value(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 0 (as fast as possible) or in [0.01, {MAX_SCALE:g}], "
+                                         f"got {text}") from None
 
 
 def port(text: str) -> int:

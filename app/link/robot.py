@@ -15,6 +15,9 @@ monotonic clock, seconds). Two layers:
   * divergence: a non-finite or runaway plant state latches DIVERGED; robot time stops,
     zero torque, the last finite measurement is published until ``reset``.
 
+``LocalRun(RunControl)`` - a robot simulated in the adapter's own process: plus a time scale
+  (``resume`` with ``scale``) and a status report without owner, drops or watchdog.
+
 ``RobotLink(RunControl)`` - commands from controllers over a wire:
   * a command is *accepted* only if it decodes (schema, size, finite, reserved = 0, joint
     count), answers a state of the current robot epoch, that state is recent (published at
@@ -51,6 +54,7 @@ MAX_STEP = 100_000
 X_MAX = 1e6          # a plant state component beyond this is a runaway
 RING = 4096          # publication times kept for the recent-states window
 MAX_TOKENS = 256     # controller liveliness tokens remembered
+MAX_SCALE, FAST = 1000.0, 0.0  # a local run's time scale: 0 runs as fast as possible
 
 
 def torque_limit_error(sc, allow_inf: bool) -> str | None:
@@ -59,6 +63,23 @@ def torque_limit_error(sc, allow_inf: bool) -> str | None:
         return None
     return ("robot.u_max is infinite: a plant node needs a finite torque limit (--set robot.u_max=...); "
             "--no-torque-limit runs without one (simulation only)")
+
+
+def scale_value(v) -> float:
+    """A valid time scale: 0 (as fast as possible) or in [0.01, MAX_SCALE]."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"scale must be a finite number, got {v!r}")
+    if float(v) != FAST and not 0.01 <= v <= MAX_SCALE:
+        raise ValueError(f"scale must be 0 (as fast as possible) or in [0.01, {MAX_SCALE:g}], got {v!r}")
+    return float(v)
+
+
+def scenario_for_reset(sc, changes, allow_inf: bool = True):
+    """The scenario a ``reset`` event asks for (``changes`` applied); ValueError naming the key if refused."""
+    new = sc.with_overrides(changes) if changes else sc
+    if (msg := torque_limit_error(new, allow_inf)):
+        raise ValueError(msg)
+    return new
 
 
 def runaway(x, limit: float = X_MAX) -> bool:
@@ -82,6 +103,12 @@ class RunControl:
 
     def note(self, kind: str, msg: str) -> None:
         self.notes.append((kind, msg))
+
+    def take_notes(self) -> list:
+        """The (kind, message) notes since the last call, for the adapter's log."""
+        out = list(self.notes)
+        self.notes.clear()
+        return out
 
     def event(self, ev: dict):
         """Apply a decoded event; returns an action for the adapter or None.
@@ -158,6 +185,48 @@ class RunControl:
         if self.diverged is not None:
             f |= wire.DIVERGED
         return f
+
+
+class LocalRun(RunControl):
+    """RunControl of a robot simulated in the same process (no wire in between): a time scale set by
+    ``resume`` with ``scale``, and a status report in the shape of RobotLink.status."""
+
+    def __init__(self, paused: bool = False, scale: float = 1.0, epoch: int | None = None):
+        super().__init__(paused, epoch)
+        self.scale = scale_value(scale)
+        self.k0, self.t0 = 0, 0.0
+
+    def event(self, ev: dict):
+        if ev.get("event") == "resume" and "scale" in ev:
+            try:
+                self.scale = scale_value(ev["scale"])
+            except ValueError as exc:
+                self.note("refused", f"resume: {exc}")
+        return super().event(ev)
+
+    def anchor(self, k: int, now: float) -> None:
+        """Robot period k is due at wall time now (start, event, pause): earlier wall time is not owed."""
+        self.k0, self.t0 = k, now
+
+    def due(self, k: int, now: float, T: float, cap: int) -> int:
+        """Periods owed at wall time now (robot time tracks wall time x scale from the anchor; scale 0:
+        ``cap``), at most ``cap``; far behind (over 20 chunks: a slow machine) it re-anchors, not catching up."""
+        n = cap if self.scale == FAST else self.k0 + int((now - self.t0) * self.scale / T) - k
+        if n > 20 * cap:
+            self.anchor(k, now)
+        return min(n, cap) if n > 0 else 0
+
+    def wait(self, k: int, now: float, T: float) -> float:
+        """Wall time [s] until period k + 1 is owed (scale > 0)."""
+        return self.t0 + (k - self.k0 + 1) * T / self.scale - now
+
+    def status(self, t: float, seq: int, flags: int, u_max: float) -> dict:
+        """The run's report (the ``status`` key; see wire.encode_status): no owner, drops or watchdog."""
+        return dict(t=t, epoch=self.epoch, seq=seq, flags=wire.flag_names(flags), flag_bits=flags, owner=None,
+                    owner_alive=None, drops=dict.fromkeys(DROP_REASONS, 0), last_drop={"reason": "", "detail": ""},
+                    watchdog={"tripped": False, "timeout_s": None, "trips": 0}, started=True,
+                    periods=self.periods, steps_left=self.steps_left, diverged=self.diverged, mode="local",
+                    scale=self.scale, saturation={"saturated": self.saturated, "u_max": u_max, "periods": None})
 
 
 class RobotLink(RunControl):
@@ -342,12 +411,6 @@ class RobotLink(RunControl):
         if not self.lockstep and (self.latest is None or self.latest[1] != self.seq):
             self.missed += 1
         return u
-
-    def take_notes(self) -> list:
-        """The (kind, message) notes since the last call, for the adapter's log."""
-        out = list(self.notes)
-        self.notes.clear()
-        return out
 
     def reset(self, paused=None, epoch: int | None = None, n_joints: int | None = None,
               u_max: float | None = None) -> None:

@@ -113,6 +113,22 @@ def records_to_telemetry(row) -> dict:
     return {n: float(row[REC[n]]) for n in TELEMETRY_FIELDS if n in REC}
 
 
+_TELE_COLS = np.array([REC.get(n, -1) for n in TELEMETRY_FIELDS])  # record column of each telemetry field
+
+
+def telemetry_rows(rec, values: dict):
+    """(m, 1 + TELEMETRY_SIZE) rows (t, TELEMETRY_FIELDS...) of engine records (m, REC_SIZE);
+    ``values`` (by name) fill fields the records do not carry; the rest stay NaN."""
+    out = np.full((len(rec), 1 + len(_TELE_COLS)), np.nan)
+    out[:, 0] = rec[:, REC["t"]]
+    have = _TELE_COLS >= 0
+    out[:, 1:][:, have] = rec[:, _TELE_COLS[have]]
+    for k, v in values.items():
+        if k in TELEMETRY_FIELDS:
+            out[:, 1 + TELEMETRY_FIELDS.index(k)] = v
+    return out
+
+
 def markdown_table() -> str:
     """The field table as Markdown (README: the --out columns, NPZ keys and telemetry fields)."""
     rows = ["| field | unit | record / --out | telemetry | meaning |", "|---|---|---|---|---|"]

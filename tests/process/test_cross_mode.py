@@ -16,8 +16,7 @@ import pytest
 from support.procs import ProcessGroup, free_port
 
 from snakevhc.app.link import wire
-from snakevhc.app.link.zenoh.local import telemetry_rows
-from snakevhc.app.runtime.fields import REC
+from snakevhc.app.runtime.fields import REC, telemetry_rows
 from snakevhc.app.runtime.simulation import Simulation, finish
 from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import from_dict, load_raw
@@ -182,7 +181,7 @@ def test_the_same_scenario_means_the_same_in_every_mode(tmp_path, name):
     import sys
     ep = f"tcp/127.0.0.1:{free_port()}"
     log = open(tmp_path / f"local-{name}.log", "w")
-    loc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.link.zenoh.local", "--scenario", path, "--scale", "0",
+    loc = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli.local", "--scenario", path, "--scale", "0",
                             "--paused", "--listen", ep], stdout=log, stderr=log, cwd=tmp_path)
     try:
         bus = Bus(ep)
@@ -197,7 +196,7 @@ def test_the_same_scenario_means_the_same_in_every_mode(tmp_path, name):
     same_marks(marks, ref_marks, T, exact=True)
     # history: every 10th period in robot time, exactly the run's records (same Simulation)
     if len(rec):
-        want = telemetry_rows(rec[::10], {}, 0.0)
+        want = telemetry_rows(rec[::10], {})
         have = {round(r[0] / T): r for r in rows}
         got = np.array([have[round(w[0] / T)] for w in want])
         cols = [1 + wire.TELEMETRY_FIELDS.index(f) for f in ("h", "u_norm", "px", "py", "theta_N", "lam", "phi0",

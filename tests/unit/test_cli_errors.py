@@ -118,7 +118,7 @@ def test_serve_scale_check_is_the_local_loops(scale):
     import argparse
 
     from snakevhc.app.cli.validate import time_scale
-    from snakevhc.app.link.zenoh.local import scale_value
+    from snakevhc.app.link.robot import scale_value
     try:
         ok_loop = scale_value(float(scale)) is not None
     except ValueError:

@@ -286,3 +286,30 @@ def test_a_resent_state_refreshes_its_answer_but_not_the_lockstep_watchdog():
     ls.republish(0.04)
     ls.republish(0.07)
     assert ls.check_watchdog(0.07)  # waited 60 ms for the answer to one state
+
+
+def test_local_run_owes_periods_by_wall_time_times_scale():
+    from snakevhc.app.link.robot import LocalRun
+    run = LocalRun(scale=2.0)
+    run.anchor(100, 10.0)
+    assert run.due(100, 10.0, 0.25, 50) == 0
+    assert run.due(100, 12.5, 0.25, 50) == 20            # 2.5 s of wall time x 2 = 20 periods of 0.25 s
+    assert run.due(100, 30.0, 0.25, 50) == 50            # capped per chunk
+    assert math.isclose(run.wait(120, 12.5, 0.25), 0.125)
+    assert run.due(100, 500.0, 0.25, 50) == 50 and (run.k0, run.t0) == (100, 500.0)  # far behind: re-anchored
+    run.event({"event": "resume", "scale": 0})
+    assert run.scale == 0.0 and run.due(100, 500.0, 0.25, 7) == 7   # scale 0: as fast as possible
+    run.event({"event": "resume", "scale": 1e9})
+    assert run.scale == 0.0 and run.take_notes()[0][0] == "refused" and not run.paused
+    st = run.status(1.5, 3, run.flags(), 2.0)
+    assert st["mode"] == "local" and st["scale"] == 0.0 and st["owner"] is None
+
+
+def test_telemetry_rows_take_record_columns_and_fill_the_rest():
+    from snakevhc.app.runtime.fields import REC, REC_SIZE, telemetry_rows
+    rec = np.arange(2 * REC_SIZE, dtype=float).reshape(2, -1)
+    rows = telemetry_rows(rec, {"latency": 0.0, "not_a_field": 1.0})
+    assert rows.shape == (2, 1 + wire.TELEMETRY_SIZE) and np.all(rows[:, 0] == rec[:, REC["t"]])
+    i = 1 + wire.TELEMETRY_FIELDS.index("h")
+    assert np.all(rows[:, i] == rec[:, REC["h"]]) and np.all(rows[:, 1 + wire.TELEMETRY_FIELDS.index("latency")] == 0)
+    assert np.isnan(rows[:, 1 + wire.TELEMETRY_FIELDS.index("P1")]).all()
