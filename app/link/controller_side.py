@@ -23,6 +23,12 @@
   flagged DIVERGED, a state of the bound run whose payload is malformed (wrong joint count,
   non-finite values: it does not advance the track), a controller output that is not finite.
 - States flagged PAUSED, ESTOP or DIVERGED are computed with ``hold`` (compensators frozen).
+
+``ControllerRun`` is the controller's side of one robot run: the Controller, its rates
+estimated when the robot sends none, parameter changes taken between periods, running P1-P4.
+
+``StaleWatch`` says when the state link went stale (no state for ``stale`` s: the controller
+stops commanding, as no command is sent without a fresh state) and when it recovered.
 """
 from __future__ import annotations
 
@@ -32,7 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from snakevhc.app.link import wire
+from snakevhc.control.controller import Controller
 from snakevhc.control.metrics import StreamingMetrics
+from snakevhc.control.rate_estimator import RateFilter, fill_rates
 
 ANSWER, RESEND, REFUSE, DROP = "answer", "resend", "refuse", "drop"
 RESYNC_STATES = 5      # consistent states a new track needs ...
@@ -208,3 +216,79 @@ def safe_torque(u, u_max: float = math.inf):
 def running_metrics(sc):
     """Streaming P1-P4 over the scenario's window (``Scenario.window``)."""
     return StreamingMetrics(sc.window)
+
+
+def drop_message(v: Verdict, seq: int, epoch: int, link: ControllerLink) -> str | None:
+    """The log line of a dropped state (None for duplicates: a re-sent state is normal)."""
+    if v.reason == "duplicate":
+        return None
+    return (f"dropped {v.reason} state (seq {seq}, run {epoch:08x}; bound to {link.epoch or 0:08x} at seq "
+            f"{link.seq}): {link.counts[v.reason]} so far")
+
+
+def link_telemetry(link: ControllerLink, latency: float, state_age: float = 0.0) -> dict:
+    """The telemetry fields the link itself fills (app.runtime.fields: state_seq ... missed)."""
+    return dict(state_seq=float(link.seq), state_age=state_age, latency=latency, bad_msgs=float(link.n_bad),
+                missed=float(link.counts["lost"]))
+
+
+class StaleWatch:
+    """When the state link is stale: no state received for ``stale`` s (receipt times, seconds)."""
+
+    def __init__(self, stale: float):
+        self.stale = float(stale)
+        self.last = None      # receipt time of the last usable state
+        self.is_stale = False
+
+    def heard(self, now: float) -> float | None:
+        """A state arrived at now; the silence [s] it ends if the link was stale, else None."""
+        gap = now - self.last if self.is_stale else None
+        self.is_stale, self.last = False, now
+        return gap
+
+    def check(self, now: float) -> float | None:
+        """The age [s] of the last state if the link went stale just now (once per silence), else None."""
+        if self.last is None or self.is_stale or now - self.last <= self.stale:
+            return None
+        self.is_stale = True
+        return now - self.last
+
+
+class ControllerRun:
+    """The controller of one robot run over any transport (see the module docstring).
+
+    ``live`` (app.link.params.LiveScenario) hands over accepted parameter changes; ``restart()``
+    starts a new run from the latest scenario.
+    """
+
+    def __init__(self, live, scenario, rate_filter: RateFilter | None = None):
+        self.live, self.sc, self.N = live, scenario, scenario.robot.N
+        self.rate_filter = rate_filter or RateFilter(n_angles=self.N)
+        self.restart()
+
+    def restart(self) -> None:
+        self.sc = self.live.take() or self.sc
+        self.ctrl, self.metrics, self.rate_state = Controller(self.sc), running_metrics(self.sc), None
+
+    def step(self, y, t: float, has_rates: bool, hold: bool):
+        """(u, tele) for measurement y at t: u clipped to robot.u_max, or None if it is not finite.
+        Without rates from the robot, y's rates are filled in place by the rate filter."""
+        new_sc = self.live.take()
+        if new_sc is not None:
+            self.ctrl.update(new_sc)
+            self.sc = new_sc
+        if not has_rates:
+            self.rate_state = fill_rates(self.rate_filter, self.rate_state, t, y, self.N)
+        u, tele = self.ctrl.step(y, t, hold=hold)
+        u, ok = safe_torque(u, self.sc.robot.u_max)
+        return (u if ok else None), tele
+
+    def account(self, t: float, tele: dict, u, y) -> dict:
+        """Add the period to the running metrics; the telemetry fields of the controller's output."""
+        un, ua = float(np.sqrt(u @ u)), float(np.abs(u).max())
+        self.metrics.add(t, tele["h"], un, ua, math.nan)
+        return dict(u_norm=un, u_absmax=ua, theta_N=float(y[self.N - 1]))
+
+    def telemetry(self, tele: dict, out: dict) -> dict:
+        """All controller-side telemetry values of a period (link fields not included)."""
+        return dict(tele, **out, px=float(self.ctrl.p[0]), py=float(self.ctrl.p[1]), **self.metrics.values())

@@ -265,3 +265,34 @@ def test_read_state_separates_unusable_payloads_of_a_sound_header_from_garbage()
     for garbage in (b"", b"SV\x01", good[:2] + b"\x07" + good[3:], cmd):
         with pytest.raises(wire.WireError):
             read_state(dec, garbage)
+
+
+def test_stale_watch_reports_a_silence_once_and_its_end():
+    from snakevhc.app.link.controller_side import StaleWatch
+    w = StaleWatch(0.05)
+    assert w.check(10.0) is None                       # nothing heard yet: nothing to miss
+    assert w.heard(1.0) is None
+    assert w.check(1.04) is None and math.isclose(w.check(1.2), 0.2)
+    assert w.check(1.3) is None                        # once per silence
+    assert math.isclose(w.heard(1.5), 0.5) and w.heard(1.51) is None
+
+
+def test_controller_run_matches_the_controller_and_takes_changes_between_periods():
+    from snakevhc.app.link.controller_side import ControllerRun
+    from snakevhc.app.link.params import LiveScenario
+    from snakevhc.control.controller import Controller
+    from snakevhc.sim.plant import Plant
+    sc = load_scenario("paper-circle", ["robot.N=6"])
+    live = LiveScenario(sc)
+    run, ref, y = ControllerRun(live, sc), Controller(sc), Plant(sc).measure()
+    u, tele = run.step(y.copy(), 0.0, True, False)
+    u_ref, tele_ref = ref.step(y.copy(), 0.0)
+    assert u.tobytes() == np.clip(u_ref, -sc.robot.u_max, sc.robot.u_max).tobytes() and tele["h"] == tele_ref["h"]
+    out = run.account(0.0, tele, u, y)
+    assert out["u_norm"] == float(np.sqrt(u @ u)) and set(run.telemetry(tele, out)) >= {"px", "py", "P1", "theta_N"}
+    live.propose(sc.with_overrides({"gains.K_tran": 1.0}))
+    run.step(y.copy(), 1e-3, True, False)
+    assert run.sc.vhc.gains.K_tran == 1.0
+    bad = y.copy()
+    bad[0] = np.nan
+    assert run.step(bad, 2e-3, True, False)[0] is None      # non-finite torques are refused

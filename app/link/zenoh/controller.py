@@ -8,7 +8,6 @@ CTRL_UNUSABLE, estimates rates when the robot sends none, serves `params` and pu
 """
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import threading
@@ -23,9 +22,11 @@ from snakevhc.app.link.controller_side import (
     REFUSE,
     RESEND,
     ControllerLink,
+    ControllerRun,
+    StaleWatch,
+    drop_message,
+    link_telemetry,
     read_state,
-    running_metrics,
-    safe_torque,
 )
 from snakevhc.app.link.params import LiveScenario, ParamsService
 from snakevhc.app.link.ratelog import RateLimitedLog
@@ -33,7 +34,7 @@ from snakevhc.app.link.zenoh import session as zs
 from snakevhc.app.link.zenoh.ownership import claim
 from snakevhc.app.link.zenoh.timing import LatencyRing
 from snakevhc.control.controller import Controller
-from snakevhc.control.rate_estimator import RateFilter, fill_rates
+from snakevhc.control.rate_estimator import RateFilter
 from snakevhc.sim.plant import Plant
 
 DEFAULT_STALE = 0.05
@@ -45,21 +46,19 @@ class ControllerNode:
     def __init__(self, scenario, session, robot="sim", stale=DEFAULT_STALE, telemetry_every=10,
                  rate_filter: RateFilter | None = None, quiet=False, record=None, report_every=5.0, wait=False):
         self.session, self.keys, self.N, self.quiet = session, wire.keys(robot), scenario.robot.N, quiet
-        self.stale, self.telemetry_every, self.record_path = float(stale), max(1, int(telemetry_every)), record
-        self.rate_filter = rate_filter or RateFilter(n_angles=self.N)
+        self.watch, self.telemetry_every, self.record_path = StaleWatch(stale), max(1, int(telemetry_every)), record
         self.stop, self.lock, self.announces = threading.Event(), threading.Lock(), []
         self.log = RateLimitedLog(self.say, interval=report_every or 5.0)
         Controller(scenario).step(Plant(scenario).measure(), 0.0)  # compile the kernels before the first state
-        self._hold = "hold" in inspect.signature(Controller.step).parameters
         self.epoch, self.seq, self.tseq = wire.new_epoch(), 0, 0
         self.tokens = claim(session, self.keys, self.epoch, wait, self.say, self.stop)
         self.link, self.lat = ControllerLink(self.N, scenario.control_period), LatencyRing()
         self.dec, self.enc, self.zero = wire.StateDecoder(self.N), wire.CmdEncoder(self.N - 1), np.zeros(self.N - 1)
-        self.last_rx, self.is_stale, self.last_tele, self.last_latency = None, False, {}, math.nan
+        self.last_tele, self.last_latency = {}, math.nan
         events = session.declare_publisher(self.keys.events)
         self.live = LiveScenario(scenario, lambda noise: events.put(wire.encode_event("set", values={"noise": noise})))
-        self.sc, self.params = scenario, ParamsService(self.live.current, self.live.propose)
-        self._restart()
+        self.run = ControllerRun(self.live, scenario, rate_filter)
+        self.params = ParamsService(self.live.current, self.live.propose)
         self.cmd_pub = zs.publisher(session, self.keys.cmd)
         self.tele_pub = session.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
         self.state_sub = session.declare_subscriber(self.keys.state, zenoh.handlers.FifoChannel(256))
@@ -93,14 +92,11 @@ class ControllerNode:
             self.log.note("rival", f"another controller token appeared ({sample.key_expr}); this one keeps the robot")
 
     # -- the loop --
-    def _restart(self):
-        self.sc = self.live.take() or self.sc
-        self.ctrl, self.metrics, self.rate_state = Controller(self.sc), running_metrics(self.sc), None
-
     def loop(self):
         threading.Thread(target=self._monitor, daemon=True).start()
-        self.say(f"owns robot {self.keys.robot!r} as run {self.epoch:08x}: {self.sc.name} ({self.sc.controller}), "
-                 f"stale after {self.stale * 1e3:.0f} ms")
+        sc = self.run.sc
+        self.say(f"owns robot {self.keys.robot!r} as run {self.epoch:08x}: {sc.name} ({sc.controller}), "
+                 f"stale after {self.watch.stale * 1e3:.0f} ms")
         recv = self.state_sub.recv
         while not self.stop.is_set():
             self.handle(recv().payload.to_bytes(), time.perf_counter())
@@ -120,38 +116,27 @@ class ControllerNode:
             return self.log.note("bad", f"dropped bad state message ({link.n_bad} so far): {exc}")
         v = link.offer(seq, t, flags, epoch, not why, t_rx)
         if v.action == DROP:
-            if v.reason != "duplicate":
-                self.log.note(v.reason, f"dropped {v.reason} state (seq {seq}, run {epoch:08x}; bound to "
-                                        f"{link.epoch or 0:08x} at seq {link.seq}): {link.counts[v.reason]} so far")
+            if (msg := drop_message(v, seq, epoch, link)):
+                self.log.note(v.reason, msg)
             return
         if v.action == RESEND:
             return self.cmd_pub.put(link.cached)
         if v.new_run:
-            self._restart()
+            self.run.restart()
             self.say(f"bound to robot run {epoch:08x} at seq {seq}")
-        if self.is_stale:
-            self.is_stale = False
-            self.log.note("recovered", f"state link recovered after {t_rx - self.last_rx:.3f} s; commanding again")
-        self.last_rx = t_rx
+        if (gap := self.watch.heard(t_rx)) is not None:
+            self.log.note("recovered", f"state link recovered after {gap:.3f} s; commanding again")
         if v.action == REFUSE:
             return self._refuse(seq, v.reason, why, t_rx)
-        new_sc = self.live.take()
-        if new_sc is not None:
-            self.ctrl.update(new_sc)
-            self.sc = new_sc
         y = self.dec.y
-        if not has_rates:
-            self.rate_state = fill_rates(self.rate_filter, self.rate_state, t, y, self.N)
-        u, tele = self.ctrl.step(y, t, hold=v.hold) if self._hold else self.ctrl.step(y, t)
-        u, ok = safe_torque(u, self.sc.robot.u_max)
-        if not ok:
+        u, tele = self.run.step(y, t, has_rates, v.hold)
+        if u is None:
             link.refuse_output()
             return self._refuse(seq, "nonfinite_output", "the controller's torques were not finite", t_rx)
         self._send(seq, u, 0 if has_rates else wire.CTRL_ESTIMATED_RATES, t_rx)
-        un, ua = float(np.sqrt(u @ u)), float(np.abs(u).max())
-        self.metrics.add(t, tele["h"], un, ua, math.nan)
+        out = self.run.account(t, tele, u, y)
         if self.seq % self.telemetry_every == 0:
-            self.publish_telemetry(dict(tele, u_norm=un, u_absmax=ua, theta_N=float(y[self.N - 1])), has_rates)
+            self.publish_telemetry(self.run.telemetry(tele, out), has_rates)
 
     def _send(self, seq, u, flags, t_rx):
         self.seq += 1
@@ -166,10 +151,8 @@ class ControllerNode:
         self.log.note(reason, f"state {seq} unusable ({reason}{': ' + why if why else ''}): answered with zero "
                               f"torque ({self.link.counts['refused']} so far)")
 
-    def publish_telemetry(self, v, has_rates, flags=0):
-        v.update(px=float(self.ctrl.p[0]), py=float(self.ctrl.p[1]), state_seq=float(self.link.seq), state_age=0.0,
-                 latency=self.last_latency, bad_msgs=float(self.link.n_bad), missed=float(self.link.counts["lost"]),
-                 **self.metrics.values())
+    def publish_telemetry(self, v, has_rates, flags=0, state_age=0.0):
+        v.update(link_telemetry(self.link, self.last_latency, state_age))
         self.last_tele, self.tseq = v, self.tseq + 1
         flags |= 0 if has_rates else wire.CTRL_ESTIMATED_RATES
         self.tele_pub.put(wire.encode_telemetry(wire.TelemetryMsg(self.tseq, time.time(), v, flags, self.epoch)))
@@ -177,15 +160,12 @@ class ControllerNode:
     def _monitor(self):
         """Report a stale state link (no command is sent without a fresh state)."""
         while not self.stop.wait(0.01):
-            last = self.last_rx
-            age = time.perf_counter() - last if last is not None else 0.0
-            if last is None or self.is_stale or age <= self.stale:
+            if (age := self.watch.check(time.perf_counter())) is None:
                 continue
-            self.is_stale = True
             self.log.note("stale", f"state stale ({age * 1e3:.0f} ms): link lost, not commanding")
             try:
-                self.publish_telemetry(dict(self.last_tele, state_age=age), True, wire.CTRL_STALE)
-            except Exception:
+                self.publish_telemetry(dict(self.last_tele), True, wire.CTRL_STALE, state_age=age)
+            except Exception:  # noqa: BLE001 - a closed session while stopping
                 pass
 
     def serve(self) -> int:
