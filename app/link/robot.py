@@ -82,6 +82,14 @@ def scenario_for_reset(sc, changes, allow_inf: bool = True):
     return new
 
 
+def noise_change(values):
+    """The sensor-noise table a ``set`` event carries for a simulated robot (the controller forwards
+    noise changes), or None."""
+    if isinstance(values, dict) and isinstance(values.get("noise"), dict):
+        return values["noise"]
+    return None
+
+
 def runaway(x, limit: float = X_MAX) -> bool:
     """True if the plant state x is non-finite or a component exceeds ``limit`` in magnitude."""
     x = np.asarray(x, float)
@@ -367,6 +375,13 @@ class RobotLink(RunControl):
         self.note("owner", f"owner {self.owner:08x} released the robot")
         self.owner, self.owner_seq, self.latest = None, -1, None
         return True
+
+    def next_period(self) -> str:
+        """What the robot loop does next: "wait" (paused, diverged, or in real time no command yet:
+        re-send the state and wait), "lockstep" (wait for the answer to this period's state) or "tick"."""
+        if self.budget(1) == 0 or not (self.started or self.lockstep):
+            return "wait"
+        return "lockstep" if self.lockstep else "tick"
 
     def answered(self) -> bool:
         """Lockstep: the command answering the state being waited for is held."""

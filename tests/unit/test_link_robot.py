@@ -313,3 +313,30 @@ def test_telemetry_rows_take_record_columns_and_fill_the_rest():
     i = 1 + wire.TELEMETRY_FIELDS.index("h")
     assert np.all(rows[:, i] == rec[:, REC["h"]]) and np.all(rows[:, 1 + wire.TELEMETRY_FIELDS.index("latency")] == 0)
     assert np.isnan(rows[:, 1 + wire.TELEMETRY_FIELDS.index("P1")]).all()
+
+
+def test_next_period_waits_until_a_command_in_real_time_and_while_paused():
+    rt, ls = link(), link(lockstep=True)
+    assert rt.next_period() == "wait" and ls.next_period() == "lockstep"   # real time: no command yet
+    bound(rt)
+    assert rt.next_period() == "tick"
+    rt.event({"event": "pause"})
+    ls.event({"event": "pause"})
+    assert rt.next_period() == "wait" and ls.next_period() == "wait"
+    ls.event({"event": "step", "n": 2})
+    assert ls.next_period() == "lockstep"
+    ls.diverge("test")
+    assert ls.next_period() == "wait"
+
+
+def test_reset_scenarios_and_noise_changes_are_checked():
+    from snakevhc.app.link.robot import noise_change, scenario_for_reset
+    from snakevhc.app.scenario import load_scenario
+    sc = load_scenario("paper-circle", ["robot.u_max=2"])
+    assert scenario_for_reset(sc, {}) is sc and scenario_for_reset(sc, {"robot.N": 6}).robot.N == 6
+    with pytest.raises(ValueError, match="robot.u_max"):
+        scenario_for_reset(sc, {"robot.u_max": math.inf}, allow_inf=False)
+    with pytest.raises(ValueError, match="robot.N"):
+        scenario_for_reset(sc, {"robot.N": 1})
+    assert noise_change({"noise": {"sigma_p": 0.01}}) == {"sigma_p": 0.01}
+    assert noise_change({"noise": 3}) is None and noise_change(None) is None

@@ -19,7 +19,7 @@ import zenoh
 from snakevhc.app.link import wire
 from snakevhc.app.link.periods import PeriodRecord
 from snakevhc.app.link.ratelog import RateLimitedLog
-from snakevhc.app.link.robot import RobotLink, runaway, torque_limit_error
+from snakevhc.app.link.robot import RobotLink, noise_change, runaway, scenario_for_reset, torque_limit_error
 from snakevhc.app.link.zenoh import session as zs
 from snakevhc.app.link.zenoh.timing import LatencyRing, PeriodClock
 from snakevhc.sim.noise import noise_source
@@ -94,19 +94,17 @@ class PlantNode:
             self.say(f"event {ev['event']}", "event-" + ev["event"])
             if act and act[0] == "reset":
                 self.reset(act[1], act[2])
-            elif act and act[0] == "set" and isinstance(act[1], dict) and isinstance(act[1].get("noise"), dict):
+            elif act and act[0] == "set" and (noise := noise_change(act[1])) is not None:
                 try:
-                    self.sc = self.sc.with_overrides({"noise": act[1]["noise"]})
+                    self.sc = self.sc.with_overrides({"noise": noise})
                     self.plant.scenario, self.plant.noise = self.sc, noise_source(self.sc, start_period=self.plant.k)
-                    self.say(f"sensor noise set: {json.dumps(act[1]['noise'])}")
+                    self.say(f"sensor noise set: {json.dumps(noise)}")
                 except Exception as exc:  # noqa: BLE001 - a bad event never ends the node
                     self.say(f"refused set event: {exc}")
 
     def reset(self, changes, paused):
         try:
-            sc = self.sc.with_overrides(changes) if changes else self.sc
-            if (msg := torque_limit_error(sc, self.no_limit)):
-                raise ValueError(msg)
+            sc = scenario_for_reset(self.sc, changes, self.no_limit)
         except Exception as exc:  # noqa: BLE001 - a bad reset never ends the node
             return self.say(f"reset refused: {exc}")
         self._new_plant(sc)
@@ -153,11 +151,12 @@ class PlantNode:
         self.clock.restart()
         while not self.stop.is_set() and not self.done():
             self.handle_events()
-            if link.budget(1) == 0 or not (link.started or link.lockstep):
-                self.publish(again=link.published(self.plant.k))  # paused, diverged or waiting for a command
+            what = link.next_period()
+            if what == "wait":
+                self.publish(again=link.published(self.plant.k))
                 self.stop.wait(self.retransmit)
                 self.clock.restart()
-            elif link.lockstep:
+            elif what == "lockstep":
                 if not link.published(self.plant.k):
                     self.publish()
                 self.answer.clear()
