@@ -7,10 +7,10 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 
+from snakevhc.app.bench.timing import median_us, report
 from snakevhc.app.cli.supervisor import die_with_parent
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
@@ -42,15 +42,6 @@ def _steady(N: int, settle_s: float):
     return sc, sim
 
 
-def _median_us(fn, reps: int, rounds: int) -> float:
-    ts = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        fn(reps)
-        ts.append((time.perf_counter() - t0) / reps * 1e6)
-    return float(np.median(ts))
-
-
 def _bench_n(N: int, quick: bool, rounds: int) -> dict:
     """Controller, compiled period and plain-numpy period cost [us] with N links."""
     sc, sim = _steady(N, 2.0 if quick else 20.0)
@@ -61,8 +52,8 @@ def _bench_n(N: int, quick: bool, rounds: int) -> dict:
     u, tele, ws, hint = np.zeros(N - 1), np.zeros(TELE_SIZE), controller_workspace(N), np.zeros(HINT_SIZE)
     args = (cp, th, thd, p, pdot, cs0, sc.path.kind, sc.path.data(), hint, sc.control_period, u, tele, ws)
     _controller_loop(*args, 10)
-    ctrl_us = _median_us(lambda r: _controller_loop(*args, r), 2000 if quick else 20000, rounds)
-    period_us = _median_us(lambda r: sim.advance(r), 1000 if quick else 10000, rounds)
+    ctrl_us = median_us(lambda r: _controller_loop(*args, r), 2000 if quick else 20000, rounds)
+    period_us = median_us(lambda r: sim.advance(r), 1000 if quick else 10000, rounds)
     # plain numpy: the dense reference controller and the dense model, one period
     x, cs, T, rp = sim.x.copy(), sim.cs.copy(), sc.control_period, sc.robot
 
@@ -74,7 +65,7 @@ def _bench_n(N: int, quick: bool, rounds: int) -> dict:
             uu, cs, _ = vhc_reference(sc.vhc, sc.path, a, b, c, d, cs, T)
             x = model.rk4_period(x, uu, rp, T, sc.substeps)
 
-    numpy_us = _median_us(numpy_period, 20 if quick else 200, 3 if quick else 5)
+    numpy_us = median_us(numpy_period, 20 if quick else 200, 3 if quick else 5)
     return {"controller_us": ctrl_us, "period_us": period_us, "numpy_period_us": numpy_us,
             "speedup_vs_numpy": numpy_us / period_us}
 
@@ -108,18 +99,20 @@ def _cold_run(duration: float) -> float:
         return float(r.stdout.strip().splitlines()[-1])
 
 
+def show(res: dict) -> None:
+    """The figures as text."""
+    print(f"{'N':>4s} {'controller_us':>14s} {'period_us':>10s} {'numpy_period_us':>16s} {'speedup':>8s}")
+    for N, r in res["N"].items():
+        print(f"{N:>4s} {r['controller_us']:14.2f} {r['period_us']:10.2f} {r['numpy_period_us']:16.1f} "
+              f"{r['speedup_vs_numpy']:7.0f}x")
+    print(f"period_us growth N=10 -> 50: {res['period_growth_10_to_50']:.2f}x")
+    print(f"paper circle, 600 s: {res['loop600_s']:.2f} s warm ({res['realtime_factor']:.0f}x real time), "
+          f"{res['loop600_cold_s']:.2f} s cold (incl. JIT compile)")
+
+
 def bench_main(args) -> dict:
     """Entry point of ``snakevhc bench [core]``."""
-    res = bench_core(quick=getattr(args, "quick", False))
-    if not getattr(args, "json", False):
-        print(f"{'N':>4s} {'controller_us':>14s} {'period_us':>10s} {'numpy_period_us':>16s} {'speedup':>8s}")
-        for N, r in res["N"].items():
-            print(f"{N:>4s} {r['controller_us']:14.2f} {r['period_us']:10.2f} {r['numpy_period_us']:16.1f} "
-                  f"{r['speedup_vs_numpy']:7.0f}x")
-        print(f"period_us growth N=10 -> 50: {res['period_growth_10_to_50']:.2f}x")
-        print(f"paper circle, 600 s: {res['loop600_s']:.2f} s warm ({res['realtime_factor']:.0f}x real time), "
-              f"{res['loop600_cold_s']:.2f} s cold (incl. JIT compile)")
-    return res
+    return report(args, bench_core, show)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from snakevhc.app.bench.timing import per_call_us, report
 from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.scenario import from_dict, load_scenario
 from snakevhc.control.paths import HINT_SIZE, KIND_SPLINE, path_eval
@@ -28,12 +29,6 @@ VARIANTS = (("200 points", 0.0, 0.0), ("200 points, 5 mm jitter", 0.005, 0.0),
             ("200 points, 5 mm jitter, smoothing 1 cm", 0.005, 0.01))
 
 
-def _period_us(sim: Simulation, n: int) -> float:
-    t0 = time.perf_counter()
-    sim.advance(n)
-    return (time.perf_counter() - t0) / n * 1e6
-
-
 def bench_paths(quick: bool = False) -> dict:
     """Period cost [us] of circle vs drawn path in the approach (from t = 0) and in steady state."""
     n = 5000 if quick else 20000
@@ -51,8 +46,8 @@ def bench_paths(quick: bool = False) -> dict:
                 s_.advance(settle)
             c, d = [], []
             for _ in range(rounds):  # interleaved so that machine load hits both alike
-                c.append(_period_us(sims[0], n))
-                d.append(_period_us(sims[1], n))
+                c.append(per_call_us(sims[0].advance, n))
+                d.append(per_call_us(sims[1].advance, n))
             r[phase] = {"circle_us": float(np.median(c)), "drawn_us": float(np.median(d)),
                         "ratio": float(np.median(d) / np.median(c))}
         # the kernel alone: warm queries along the steady trajectory, and cold (global) ones
@@ -76,19 +71,21 @@ def bench_paths(quick: bool = False) -> dict:
     return out
 
 
+def show(res: dict) -> None:
+    """The figures as text."""
+    for name, r in res.items():
+        print(f"{name}: {r['segments']} cubic segments, min radius {r['min_radius_m']:.2f} m")
+        for ph in ("approach", "steady"):
+            q = r[ph]
+            print(f"  {ph:9s} period: circle {q['circle_us']:.2f} us, drawn {q['drawn_us']:.2f} us, "
+                  f"ratio {q['ratio']:.3f} (target <= 1.5)")
+        print(f"  kernel: {r['warm_query_us']:.3f} us per warm query, a cold (global) one "
+              f"{r['cold_query_extra_us']:.2f} us more")
+
+
 def bench_main(args) -> dict:
     """Entry point (``python -m snakevhc.app.bench.paths``; proposed ``snakevhc bench paths``)."""
-    res = bench_paths(quick=getattr(args, "quick", False))
-    if not getattr(args, "json", False):
-        for name, r in res.items():
-            print(f"{name}: {r['segments']} cubic segments, min radius {r['min_radius_m']:.2f} m")
-            for ph in ("approach", "steady"):
-                q = r[ph]
-                print(f"  {ph:9s} period: circle {q['circle_us']:.2f} us, drawn {q['drawn_us']:.2f} us, "
-                      f"ratio {q['ratio']:.3f} (target <= 1.5)")
-            print(f"  kernel: {r['warm_query_us']:.3f} us per warm query, a cold (global) one "
-                  f"{r['cold_query_extra_us']:.2f} us more")
-    return res
+    return report(args, bench_paths, show)
 
 
 if __name__ == "__main__":  # pragma: no cover

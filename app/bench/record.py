@@ -16,6 +16,7 @@ import statistics
 import tempfile
 import time
 
+from snakevhc.app.bench.timing import report
 from snakevhc.app.record.reader import open_recording
 from snakevhc.app.record.session import record_run
 from snakevhc.app.record.shadow import shadow_run
@@ -93,27 +94,29 @@ def bench_record(quick: bool = False) -> dict:
     return out
 
 
+def show(r: dict) -> None:
+    """The figures as text."""
+    print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
+          f"load average {r['load_avg_1min']:.1f}:")
+    print(f"  headless loop                      {r['headless_s']:.3f} s")
+    print(f"  recorded, background writer: loop  {r['recorded_loop_s']:.3f} s "
+          f"({100 * r['loop_slowdown']:+.1f}% vs headless)")
+    print(f"  CPU time of the loop's process     {r['headless_cpu_s']:.3f} s headless, "
+          f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%; the writer's "
+          f"process not counted)")
+    print(f"  recorded, background writer: file  {r['recorded_total_s']:.3f} s total "
+          f"({r['total_ratio']:.1f}x headless)")
+    print(f"  recorded, writer in the loop       {r['inprocess_total_s']:.3f} s "
+          f"({r['inprocess_ratio']:.1f}x headless; {r['writer_us_per_period']:.1f} us of writing per period)")
+    print(f"  messages {r['messages']}, {r['size_mb']:.1f} MB")
+    how = "measured" if r["size_600s_measured"] else "extrapolated"
+    extra = f", written in {r['record_600s_total_s']:.1f} s" if r.get("record_600s_total_s") else ""
+    print(f"  600 s recording: {r['size_600s_mb']:.0f} MB ({how}{extra})")
+    sw = r["shadow_60s_wall_s"]
+    print(f"shadow run, 60 s of robot time from t = 20 s, K_tran 0.6 -> 1.0: {sw:.3f} s wall "
+          f"({60.0 / sw:.0f}x real time)")
+
+
 def bench_main(args) -> dict:
     """Entry point of ``snakevhc bench record``."""
-    r = bench_record(quick=getattr(args, "quick", False))
-    if not getattr(args, "json", False):
-        print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
-              f"load average {r['load_avg_1min']:.1f}:")
-        print(f"  headless loop                      {r['headless_s']:.3f} s")
-        print(f"  recorded, background writer: loop  {r['recorded_loop_s']:.3f} s "
-              f"({100 * r['loop_slowdown']:+.1f}% vs headless)")
-        print(f"  CPU time of the loop's process     {r['headless_cpu_s']:.3f} s headless, "
-              f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%; the writer's "
-              f"process not counted)")
-        print(f"  recorded, background writer: file  {r['recorded_total_s']:.3f} s total "
-              f"({r['total_ratio']:.1f}x headless)")
-        print(f"  recorded, writer in the loop       {r['inprocess_total_s']:.3f} s "
-              f"({r['inprocess_ratio']:.1f}x headless; {r['writer_us_per_period']:.1f} us of writing per period)")
-        print(f"  messages {r['messages']}, {r['size_mb']:.1f} MB")
-        how = "measured" if r["size_600s_measured"] else "extrapolated"
-        extra = f", written in {r['record_600s_total_s']:.1f} s" if r.get("record_600s_total_s") else ""
-        print(f"  600 s recording: {r['size_600s_mb']:.0f} MB ({how}{extra})")
-        sw = r["shadow_60s_wall_s"]
-        print(f"shadow run, 60 s of robot time from t = 20 s, K_tran 0.6 -> 1.0: {sw:.3f} s wall "
-              f"({60.0 / sw:.0f}x real time)")
-    return r
+    return report(args, bench_record, show)

@@ -7,6 +7,7 @@ import os
 import tempfile
 import time
 
+from snakevhc.app.bench.timing import report
 from snakevhc.app.sweep.engine import cores, dask_client, run_distributed, warm_workers
 from snakevhc.app.sweep.tasks import make_tasks
 
@@ -48,20 +49,22 @@ def bench_sweep(quick: bool = False) -> dict:
     return out
 
 
+def show(r: dict) -> None:
+    """The figures as text."""
+    print(f"{r['tasks']} runs of {r['run_s']:g} s robot time (paper circle, sigma_theta = 0.07), "
+          f"{r['cores']} cores, load average {r['load_before'][0]:.2f} before / {r['load_after'][0]:.2f} after")
+    for name in ("one_worker", "local_cluster"):
+        s = r[name]
+        print(f"  {name:14s} {s['wall_s']:7.2f} s wall  {s['tasks_per_s']:6.2f} runs/s  "
+              f"(runs' own compute {s['compute_s']:.2f} s)")
+    print(f"  speedup {r['speedup']:.2f}x with {r['cores']} workers (target >= 1.8x on 2 idle cores); "
+          f"metrics identical: {r['identical_metrics']}")
+    print(f"  per-task overhead {r['overhead_per_task_s'] * 1e3:.1f} ms = {100 * r['overhead_fraction']:.2f} % "
+          f"of the run's compute (one worker; {100 * r['overhead_fraction_cluster']:.2f} % over the cluster)")
+    print(f"  one-time compile per worker (empty numba cache): {r['compile_cold_s']:.1f} s; "
+          f"loading the shared cache: {', '.join(f'{x:.2f}' for x in r['warm_from_shared_cache_s'])} s")
+
+
 def bench_main(args) -> dict:
     """Entry point of ``snakevhc bench sweep``."""
-    r = bench_sweep(quick=getattr(args, "quick", False))
-    if not getattr(args, "json", False):
-        print(f"{r['tasks']} runs of {r['run_s']:g} s robot time (paper circle, sigma_theta = 0.07), "
-              f"{r['cores']} cores, load average {r['load_before'][0]:.2f} before / {r['load_after'][0]:.2f} after")
-        for name in ("one_worker", "local_cluster"):
-            s = r[name]
-            print(f"  {name:14s} {s['wall_s']:7.2f} s wall  {s['tasks_per_s']:6.2f} runs/s  "
-                  f"(runs' own compute {s['compute_s']:.2f} s)")
-        print(f"  speedup {r['speedup']:.2f}x with {r['cores']} workers (target >= 1.8x on 2 idle cores); "
-              f"metrics identical: {r['identical_metrics']}")
-        print(f"  per-task overhead {r['overhead_per_task_s'] * 1e3:.1f} ms = {100 * r['overhead_fraction']:.2f} % "
-              f"of the run's compute (one worker; {100 * r['overhead_fraction_cluster']:.2f} % over the cluster)")
-        print(f"  one-time compile per worker (empty numba cache): {r['compile_cold_s']:.1f} s; "
-              f"loading the shared cache: {', '.join(f'{x:.2f}' for x in r['warm_from_shared_cache_s'])} s")
-    return r
+    return report(args, bench_sweep, show)

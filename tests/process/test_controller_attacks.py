@@ -6,33 +6,16 @@ controller never drove, that no command is applied once the owner has been dead 
 than the watchdog.
 """
 import struct
-import subprocess
 import time
 
 import numpy as np
 import pytest
-from support.procs import ProcessGroup, free_port
+from support.procs import ProcessGroup, exit_code, free_port, wait_for
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.zenoh.session import open_session
 
 WATCHDOG = 0.05
-
-
-def _wait(cond, timeout, what):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        if cond():
-            return
-        time.sleep(0.05)
-    pytest.fail(f"timed out after {timeout} s waiting for {what}")
-
-
-def _exit_code(p, timeout):
-    try:
-        return p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{p.name} still running after {timeout} s")
 
 
 @pytest.mark.slow
@@ -48,25 +31,25 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
         states, tele = [], []
         obs.declare_subscriber(k.state, lambda s: states.append(wire.decode_state(s.payload.to_bytes())))
         obs.declare_subscriber(k.telemetry, lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
-        _wait(lambda: states, 60, "the plant's first state")
+        wait_for(lambda: states, 60, "the plant's first state")
 
         # a fake controller holding the alive/controller token is noticed: the real one refuses, says why
         fake = obs.liveliness().declare_token(k.alive_controller)
         time.sleep(0.3)
         f = spawn("fake-blocked", "controller", "paper-circle", "--connect", ep)
-        assert _exit_code(f, 60) == 2
+        assert exit_code(f, 60) == 2
         assert "another controller owns robot 'sim'" in f.logfile.read_text()
         assert k.alive_controller in f.logfile.read_text()
         fake.undeclare()
         time.sleep(0.3)
 
         a = spawn("owner", "controller", "paper-circle", "--connect", ep, "--telemetry-every", "5")
-        _wait(lambda: len(tele) > 20, 60, "the owner driving")
+        wait_for(lambda: len(tele) > 20, 60, "the owner driving")
         # a second real controller refuses to start (exit 2); one started with --wait waits, never drives
         b = spawn("second", "controller", "paper-circle", "--connect", ep)
-        assert _exit_code(b, 60) == 2 and "another controller owns" in b.logfile.read_text()
+        assert exit_code(b, 60) == 2 and "another controller owns" in b.logfile.read_text()
         c = spawn("successor", "controller", "paper-circle", "--connect", ep, "--wait")
-        _wait(lambda: "waiting: another controller owns" in c.logfile.read_text(), 60, "the successor waiting")
+        wait_for(lambda: "waiting: another controller owns" in c.logfile.read_text(), 60, "the successor waiting")
 
         # a forged copy of every robot state with seq + 10^6 (an observer allowed to put on `state`)
         def forge(s):
@@ -82,9 +65,9 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
         time.sleep(2.0)
         forger.undeclare()
         t_attack_end = time.time()
-        _wait(lambda: len(tele) > n_tele + 20, 30, "telemetry during and after the forged states")
+        wait_for(lambda: len(tele) > n_tele + 20, 30, "telemetry during and after the forged states")
         assert all(x.values["state_seq"] < 10**6 for x in tele), "the controller obeyed a forged seq"
-        _wait(lambda: "dropped jump state" in a.logfile.read_text(), 10, "the owner logging the seq jump")
+        wait_for(lambda: "dropped jump state" in a.logfile.read_text(), 10, "the owner logging the seq jump")
 
         # states of the bound run the controller cannot use: answered with zero torque, and said why
         for _ in range(20):
@@ -97,7 +80,7 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
             bad[40:48] = struct.pack("<d", float("nan"))
             obs.put(k.state, bytes(bad))
             time.sleep(0.02)
-        _wait(lambda: "unusable (diverged)" in a.logfile.read_text()
+        wait_for(lambda: "unusable (diverged)" in a.logfile.read_text()
               and "unusable (malformed: non-finite value in state)" in a.logfile.read_text(), 10,
               "the owner refusing unusable states")
         assert a.poll() is None and plant.poll() is None
@@ -106,14 +89,14 @@ def test_one_controller_owns_the_robot_and_a_killed_owner_can_be_replaced(tmp_pa
         t_kill = time.time()
         a.kill()  # SIGKILL
         a.wait(10)
-        _wait(lambda: "the other controller is gone: taking over" in c.logfile.read_text(), 60, "the successor")
+        wait_for(lambda: "the other controller is gone: taking over" in c.logfile.read_text(), 60, "the successor")
         n_tele = len(tele)
-        _wait(lambda: len(tele) > n_tele + 20, 60, "the successor driving")
+        wait_for(lambda: len(tele) > n_tele + 20, 60, "the successor driving")
         time.sleep(1.0)
         assert c.poll() is None and plant.poll() is None
         obs.close()
         plant.terminate()
-        assert _exit_code(plant, 30) == 0
+        assert exit_code(plant, 30) == 0
     finally:
         group.close()
 

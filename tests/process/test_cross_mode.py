@@ -145,15 +145,6 @@ def run_lockstep(tmp_path, name, path):
     return g, plant, Bus(ep)
 
 
-def stop_group(g):
-    for p in g.procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(15)
-    g.close()
-
-
 def same_marks(marks, ref, T, exact):
     """The robot paused (or stopped) at the same robot times, in the same state, as in `run`."""
     assert len(marks) == len(ref)
@@ -219,7 +210,7 @@ def test_the_same_scenario_means_the_same_in_every_mode(tmp_path, name):
         assert plant.poll() is None and all(p.poll() is None for p in g.procs), "a node ended"
         nb.s.close()
     finally:
-        stop_group(g)
+        g.stop(15)
     same_marks(marks, ref_marks, T, exact=not sc.noise.sigma_theta)
     t_end = marks[-1][0]
     assert bool(nstatus["diverged"]) == (not res.ok)

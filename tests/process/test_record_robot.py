@@ -1,12 +1,10 @@
 """`snakevhc record` attached to a real lockstep plant + controller pair over Zenoh on loopback."""
 import contextlib
 import signal
-import subprocess
 import time
 
 import numpy as np
-import pytest
-from support.procs import ProcessGroup, free_port
+from support.procs import ProcessGroup, exit_code, free_port, wait_line
 
 from snakevhc.app.cli.main import main
 from snakevhc.app.link import wire
@@ -30,46 +28,28 @@ def group(tmp_path):
         g.close()
 
 
-def _wait_line(p, text, timeout):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if text in p.logfile.read_text():
-            return
-        if p.poll() is not None:
-            pytest.fail(f"{p.name} exited ({p.returncode}) before printing {text!r}")
-        time.sleep(0.05)
-    pytest.fail(f"{p.name} did not print {text!r} within {timeout} s")
-
-
-def _wait(p, timeout):
-    try:
-        return p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{p.name} did not finish within {timeout} s")
-
-
 def test_record_attaches_to_a_robot_and_keeps_what_the_bus_carries(tmp_path, capsys):
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "robot.mcap"
     with group(tmp_path) as g:
         # a router in the middle, so controller and recorder stay connected after the plant's run ends
         router = g.spawn("router", "router", "--listen", ep)
-        _wait_line(router, "listening", 60)
+        wait_line(router, "listening", 60)
         plant = g.spawn("plant", "plant", "paper-circle", "--no-torque-limit", *SET, "--robot", "r1", "--lockstep",
                         "--duration", str(PERIODS / 1000), "--connect", ep)
         rec = g.spawn("record", "record", "--robot", "r1", "--connect", ep, "-o", str(out),
                       "--duration", "300", "--params-every", "0.2")
-        _wait_line(rec, "recording to", 60)
+        wait_line(rec, "recording to", 60)
         time.sleep(1.0)  # the recorder's subscriptions reach the plant's router
         g.spawn("controller", "controller", "paper-circle", *SET, "--robot", "r1", "--connect", ep)
-        assert _wait(plant, 120) == 0
+        assert exit_code(plant, 120) == 0
         # a live gain change through the controller's params service lands in the recording
         with contextlib.closing(open_session("peer", listen=[], connect=[ep])) as zs:
             reply = request(zs, "snakevhc/r1/params", {"set": {"gains.K_tran": 0.9}}, timeout=10)
         assert reply["ok"], reply
-        _wait_line(rec, "params changed: gains.K_tran", 60)
+        wait_line(rec, "params changed: gains.K_tran", 60)
         rec.send_signal(signal.SIGTERM)
-        assert _wait(rec, 60) == 0
+        assert exit_code(rec, 60) == 0
     r = open_recording(out)
     assert r.kind == schema.KIND_BUS and r.robot == "r1"
     for name in ("state", "cmd", "telemetry", "scenario", "alive"):

@@ -5,13 +5,10 @@ reason, torques within the robot's limit, both nodes alive), never how well the 
 """
 import contextlib
 import json
-import signal
-import subprocess
 import time
 
 import numpy as np
-import pytest
-from support.procs import ProcessGroup, free_port
+from support.procs import ProcessGroup, free_port, wait_for
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.zenoh.session import open_session
@@ -44,22 +41,7 @@ def robot_pair(tmp_path, *plant_args, controller=True):
     finally:
         if obs is not None:
             obs.close()
-        for p in group.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    p.wait(10)
-        group.close()
-
-
-def wait(cond, timeout, what):
-    t_end = time.time() + timeout
-    while time.time() < t_end:
-        with contextlib.suppress(IndexError, KeyError, TypeError):
-            if cond():
-                return
-        time.sleep(0.02)
-    pytest.fail(f"timed out waiting for {what}")
+        group.stop()
 
 
 def cmd(seq, state_seq, u, epoch):
@@ -73,11 +55,11 @@ def drops(seen):
 def test_forged_malformed_replayed_and_foreign_commands(tmp_path):
     k = wire.keys()
     with robot_pair(tmp_path) as (plant, ctl, obs, seen):
-        wait(lambda: seen["status"][-1]["owner"] and seen["state"][-1].t > 1.0, 90, "the controller driving")
+        wait_for(lambda: seen["status"][-1]["owner"] and seen["state"][-1].t > 1.0, 90, "the controller driving")
         owner = seen["status"][-1]["owner"]
         real = []
         obs.declare_subscriber(k.cmd, lambda s: real.append(s.payload.to_bytes()))
-        wait(lambda: len(real) > 50, 10, "commands on the wire")
+        wait_for(lambda: len(real) > 50, 10, "commands on the wire")
 
         # forged 1e6 N m in the owner's own epoch (indistinguishable but for the ACL): clipped, SATURATED
         t_forged = time.time()
@@ -92,19 +74,19 @@ def test_forged_malformed_replayed_and_foreign_commands(tmp_path):
                good[:12] + b"\x01\x00\x00\x00" + good[16:]]
         for b in bad * 3:
             obs.put(k.cmd, b)
-        wait(lambda: drops(seen)["bad"] >= 3 * len(bad), 10, "bad commands counted")
+        wait_for(lambda: drops(seen)["bad"] >= 3 * len(bad), 10, "bad commands counted")
         # replayed: a captured real command of the owner, sent again later
         replay = real[10]
         for _ in range(20):
             obs.put(k.cmd, replay)
-        wait(lambda: drops(seen)["stale"] + drops(seen)["duplicate"] >= 20, 10, "replays counted")
+        wait_for(lambda: drops(seen)["stale"] + drops(seen)["duplicate"] >= 20, 10, "replays counted")
         # a second (fake) controller epoch, with its own liveliness token, while the owner is alive
         token = obs.liveliness().declare_token(f"{k.alive_controller}/{FAKE:08x}")
         t_foreign = time.time()
         for _ in range(200):
             obs.put(k.cmd, cmd(10**6, seen["state"][-1].seq, np.full(9, 3.0), FAKE))
             time.sleep(0.002)
-        wait(lambda: drops(seen)["foreign"] >= 150, 10, "foreign commands counted")
+        wait_for(lambda: drops(seen)["foreign"] >= 150, 10, "foreign commands counted")
         token.undeclare()
         t_end = time.time()
         time.sleep(1.5)
@@ -129,11 +111,11 @@ def test_a_forged_huge_torque_is_clipped_to_the_robots_limit(tmp_path):
     """The only controller sends 1e6 N m: the robot applies U_MAX and says SATURATED."""
     k = wire.keys()
     with robot_pair(tmp_path, controller=False) as (plant, _c, obs, seen):
-        wait(lambda: seen["state"], 60, "the first state")
+        wait_for(lambda: seen["state"], 60, "the first state")
         for i in range(300):
             obs.put(k.cmd, cmd(i + 1, seen["state"][-1].seq, np.full(9, 1e6), FAKE))
             time.sleep(0.003)
-        wait(lambda: seen["status"][-1]["saturation"]["periods"] > 10, 10, "saturated periods in status")
+        wait_for(lambda: seen["status"][-1]["saturation"]["periods"] > 10, 10, "saturated periods in status")
         assert any(s.flags & wire.SATURATED for s in seen["state"])
         assert plant.poll() is None and seen["status"][-1]["saturation"]["u_max"] == U_MAX
     d = np.load(tmp_path / "plant.npz")
@@ -145,13 +127,13 @@ def test_a_runaway_plant_is_published_as_diverged_and_holds_zero_torque_until_re
     k = wire.keys()
     with robot_pair(tmp_path, "--no-torque-limit", "--set", "robot.u_max=inf", controller=False) as (plant, _c, obs,
                                                                                                      seen):
-        wait(lambda: seen["state"], 60, "the first state")
+        wait_for(lambda: seen["state"], 60, "the first state")
         for i in range(400):
             if seen["state"][-1].flags & wire.DIVERGED:
                 break
             obs.put(k.cmd, cmd(i + 1, seen["state"][-1].seq, np.full(9, 1e6), FAKE))
             time.sleep(0.005)
-        wait(lambda: seen["state"][-1].flags & wire.DIVERGED, 20, "DIVERGED")
+        wait_for(lambda: seen["state"][-1].flags & wire.DIVERGED, 20, "DIVERGED")
         time.sleep(0.5)
         last = [s for s in seen["state"][-20:]]
         assert plant.poll() is None
@@ -160,7 +142,7 @@ def test_a_runaway_plant_is_published_as_diverged_and_holds_zero_torque_until_re
         assert len({s.t for s in last}) == 1  # robot time stopped
         assert seen["status"][-1]["diverged"]
         obs.put(k.events, wire.encode_event("reset"))
-        wait(lambda: not seen["state"][-1].flags & wire.DIVERGED and seen["state"][-1].t == 0.0, 20, "reset")
+        wait_for(lambda: not seen["state"][-1].flags & wire.DIVERGED and seen["state"][-1].t == 0.0, 20, "reset")
         assert plant.poll() is None
 
 

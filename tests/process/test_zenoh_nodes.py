@@ -2,12 +2,10 @@
 import contextlib
 import json
 import signal
-import subprocess
 import time
 
 import numpy as np
-import pytest
-from support.procs import ProcessGroup, free_port
+from support.procs import ProcessGroup, exit_code, free_port, wait_for
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
@@ -31,16 +29,9 @@ def nodes(tmp_path):
         group.close()
 
 
-def wait_exit(p, timeout):
-    try:
-        return p.wait(timeout)
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{p.name} did not finish within {timeout} s")
-
-
 def stop(p, timeout=10):
     p.send_signal(signal.SIGTERM)
-    return wait_exit(p, timeout)
+    return exit_code(p, timeout)
 
 
 def h_of(sc, x):
@@ -62,7 +53,7 @@ def test_lockstep_is_bit_identical_to_the_in_process_run(tmp_path):
         plant = spawn("plant", *PLANT, "--set", "noise.sigma_theta=0.02", "--set",
                       "noise.sigma_p=0.005", "--lockstep", "--duration", "3", "--listen", ep, "--record", "plant.npz")
         spawn("controller", "controller", "paper-circle", "--set", "noise.sigma_theta=0.02", "--connect", ep)
-        assert wait_exit(plant, 90) == 0
+        assert exit_code(plant, 90) == 0
     d = np.load(tmp_path / "plant.npz")
     n = len(d["t"])
     assert n == 3000
@@ -88,7 +79,7 @@ def test_lockstep_without_rates_estimates_them_and_converges(tmp_path):
         plant = spawn("plant", *PLANT, "--set", NEAR[0], "--lockstep", "--no-rates",
                       "--duration", "20", "--listen", ep, "--record", "plant.npz")
         spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep)
-        assert wait_exit(plant, 120) == 0
+        assert exit_code(plant, 120) == 0
     d = np.load(tmp_path / "plant.npz")
     h_end, h_ref = h_of(sc, d["x"]), in_process_h(sc, len(d["t"]))
     assert abs(h_end) < 0.15 * 2.25, (h_end, h_ref)
@@ -104,7 +95,7 @@ def _realtime(tmp_path, extra_plant=(), seconds=15.0):
                       "--listen", ep, "--record", "plant.npz", *extra_plant)
         ctl = spawn("controller", "controller", "paper-circle", "--set", NEAR[0], "--connect", ep,
                     "--record", "ctl.npz")
-        assert wait_exit(plant, seconds + 60) == 0
+        assert exit_code(plant, seconds + 60) == 0
         assert stop(ctl) == 0
     return np.load(tmp_path / "plant.npz"), np.load(tmp_path / "ctl.npz")
 
@@ -147,16 +138,16 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
             flags = []
             obs.declare_subscriber(wire.keys().state,
                                    lambda s: flags.append(wire.decode_state(s.payload.to_bytes()).flags))
-            _wait(lambda: len(flags) > 1000 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 1 driving")
+            wait_for(lambda: len(flags) > 1000 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60, "controller 1 driving")
             time.sleep(1.0)
             t_kill = time.time()
             ctl.send_signal(signal.SIGKILL)
             ctl.wait(10)
-            _wait(lambda: flags[-1] & wire.WATCHDOG_TRIPPED, 5, "watchdog flag")
+            wait_for(lambda: flags[-1] & wire.WATCHDOG_TRIPPED, 5, "watchdog flag")
             time.sleep(1.0)
             t_restart = time.time()
             spawn("controller2", "controller", "paper-circle", "--connect", ep)
-            _wait(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60,
+            wait_for(lambda: time.time() > t_restart + 1 and not flags[-1] & wire.WATCHDOG_TRIPPED, 60,
                   "controller 2 driving")
             t_driving = time.time()
             time.sleep(1.5)
@@ -175,18 +166,6 @@ def test_kill_9_of_the_controller_zeroes_torque_within_the_watchdog_and_recovers
     assert len(set(e2[e2 > 0])) == 1 and not set(e2[e2 > 0]) & set(d["cmd_epoch"][wall < t_kill])  # ... as a new run
     log = (tmp_path / "plant.log").read_text()
     assert "watchdog" in log and "recovered" in log and "controller gone" in log
-
-
-def _wait(cond, timeout, what):
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        try:
-            if cond():
-                return
-        except IndexError:
-            pass
-        time.sleep(0.02)
-    pytest.fail(f"timed out waiting for {what}")
 
 
 def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
@@ -210,7 +189,7 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
 
             s.declare_subscriber(k.state, on_state)
             s.declare_subscriber(k.telemetry, lambda x: tele.append(wire.decode_telemetry(x.payload.to_bytes())))
-            _wait(lambda: len(tele) > 20, 60, "telemetry")
+            wait_for(lambda: len(tele) > 20, 60, "telemetry")
             good = wire.encode_cmd(wire.CmdMsg(10**6, states[-1].seq, 0.0, np.full(9, 1.0), epoch=7))
             bad = [b"", b"garbage", good[:-8], good[:2] + b"\x07" + good[3:],
                    good[:40] + np.array([np.nan]).tobytes() + good[48:],
@@ -221,7 +200,7 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
                 s.put(k.cmd, b)
                 s.put(k.state, b)  # the controller must shrug these off too
             time.sleep(0.5)
-            _wait(lambda: tele[-1].values["bad_msgs"] >= 30, 10, "controller counting bad states")
+            wait_for(lambda: tele[-1].values["bad_msgs"] >= 30, 10, "controller counting bad states")
             assert ctl.poll() is None and plant.poll() is None
             # params: get, set, refuse
             r = request(s, k.params, {})
@@ -232,10 +211,10 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
             assert not r["ok"] and "K_tran" in r["error"]
             r = request(s, k.params, {"set": {"noise.sigma_theta": 0.01}})  # forwarded to the robot's sensors
             assert r["ok"] and r["scenario"]["noise"]["sigma_theta"] == 0.01
-            _wait(lambda: "sensor noise set" in (tmp_path / "plant.log").read_text(), 10, "noise reaching the plant")
+            wait_for(lambda: "sensor noise set" in (tmp_path / "plant.log").read_text(), 10, "noise reaching the plant")
             # e-stop latches: resume does not clear it, reset does
             s.put(k.events, wire.encode_event("estop"))
-            _wait(lambda: states[-1].flags & wire.ESTOP, 5, "estop flag")
+            wait_for(lambda: states[-1].flags & wire.ESTOP, 5, "estop flag")
             t_estop = time.time()
             time.sleep(0.3)
             s.put(k.events, wire.encode_event("resume"))
@@ -243,7 +222,7 @@ def test_bad_messages_estop_and_params_over_zenoh(tmp_path):
             assert states[-1].flags & wire.ESTOP
             t_reset = time.time()
             s.put(k.events, wire.encode_event("reset"))
-            _wait(lambda: not states[-1].flags & wire.ESTOP and states[-1].t > 0.5, 30, "reset")
+            wait_for(lambda: not states[-1].flags & wire.ESTOP and states[-1].t > 0.5, 30, "reset")
             time.sleep(0.5)
         finally:
             s.close()
@@ -274,11 +253,11 @@ def test_plant_and_controller_through_a_router_with_an_observer(tmp_path):
             tele = []
             obs.declare_subscriber(wire.keys().telemetry,
                                    lambda s: tele.append(wire.decode_telemetry(s.payload.to_bytes())))
-            _wait(lambda: list(obs.liveliness().get(wire.keys().alive_controller, timeout=0.5)), 60,
+            wait_for(lambda: list(obs.liveliness().get(wire.keys().alive_controller, timeout=0.5)), 60,
                   "the controller's liveliness token through the router")
             plant = spawn("plant", *PLANT, "--lockstep", "--duration", "2", "--connect", ep,
                           "--record", "plant.npz")
-            assert wait_exit(plant, 90) == 0
+            assert exit_code(plant, 90) == 0
         finally:
             obs.close()
         stop(ctl)
