@@ -244,7 +244,7 @@ class RobotLink(RunControl):
                  handover: bool = False, release_after: float = 1.0, paused: bool = False, epoch: int | None = None):
         super().__init__(paused, epoch)
         if not u_max > 0:
-            raise ValueError(f"u_max must be > 0, got {u_max!r}")
+            raise ValueError(f"robot.u_max must be > 0, got {u_max!r}")
         if not watchdog > 0 or not math.isfinite(watchdog):
             raise ValueError(f"watchdog must be a finite time > 0, got {watchdog!r}")
         self.n_joints = int(n_joints)
@@ -436,7 +436,7 @@ class RobotLink(RunControl):
             self.zero = np.zeros(self.n_joints)
         if u_max is not None:
             if not u_max > 0:
-                raise ValueError(f"u_max must be > 0, got {u_max!r}")
+                raise ValueError(f"robot.u_max must be > 0, got {u_max!r}")
             self.u_max = float(u_max)
         self.seq0 = self.seq + 1
         self.latest = None

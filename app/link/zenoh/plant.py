@@ -22,7 +22,6 @@ from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.link.robot import RobotLink, noise_change, runaway, scenario_for_reset, torque_limit_error
 from snakevhc.app.link.zenoh import session as zs
 from snakevhc.app.link.zenoh.timing import LatencyRing, PeriodClock
-from snakevhc.sim.noise import noise_source
 from snakevhc.sim.plant import Plant
 
 
@@ -97,7 +96,7 @@ class PlantNode:
             elif act and act[0] == "set" and (noise := noise_change(act[1])) is not None:
                 try:
                     self.sc = self.sc.with_overrides({"noise": noise})
-                    self.plant.scenario, self.plant.noise = self.sc, noise_source(self.sc, start_period=self.plant.k)
+                    self.plant.set_noise(self.sc)
                     self.say(f"sensor noise set: {json.dumps(noise)}")
                 except Exception as exc:  # noqa: BLE001 - a bad event never ends the node
                     self.say(f"refused set event: {exc}")
