@@ -19,7 +19,8 @@ _HERE = Path(__file__).resolve().parent
 _SOURCES = ("sim", "control", "app/runtime", "app/bench")
 
 
-def _source_key() -> str:
+def source_key() -> str:
+    """A hash of numba's version and the compiled sources: a change gets a fresh cache directory."""
     root = _HERE.parent
     h = hashlib.sha256(numba.__version__.encode())
     for entry in _SOURCES:
@@ -33,6 +34,6 @@ def _source_key() -> str:
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
     _base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "snakevhc"
-    numba.config.CACHE_DIR = str(_base / f"numba-{_source_key()}")
+    numba.config.CACHE_DIR = str(_base / f"numba-{source_key()}")
 
 njit = functools.partial(numba.njit, cache=True)

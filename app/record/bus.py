@@ -26,7 +26,8 @@ FREE = schema.FREE
 _HDR = {"seq": {"type": "integer"}, "t": _NUM, "flags": {"type": "integer"}, "epoch": {"type": "integer"}}
 
 
-def _schemas():
+def schemas():
+    """JSON schemas of the bus channels by name: (title, schema JSON)."""
     st = dict(_HDR, flag_names={"type": "array", "items": {"type": "string"}})
     for f in schema.STATE_FIELDS:
         st[f] = _ARR if f in ("phi", "phi_dot") else _NUM
@@ -96,7 +97,7 @@ class BusRecorder:
         self.on_change = on_change  # called with the dict of changed dotted keys (writer thread)
         self.keys = wire.keys(robot)
         self.rec = McapRecorder(path, robot=robot, kind=schema.KIND_BUS, compression=compression)
-        for name, (title, js) in _schemas().items():
+        for name, (title, js) in schemas().items():
             self.rec.channel(name, title, js)
         self.params_every = float(params_every)
         self._q = collections.deque()

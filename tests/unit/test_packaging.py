@@ -40,8 +40,8 @@ def test_jit_cache_is_keyed_by_every_kernel_source(tmp_path, monkeypatch):
     shutil.copytree(ROOT / "app" / "runtime", tmp_path / "app" / "runtime",
                     ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(jit, "_HERE", tmp_path / "sim")
-    k0 = jit._source_key()
-    assert jit._source_key() == k0
+    k0 = jit.source_key()
+    assert jit.source_key() == k0
     f = tmp_path / "control" / "paths" / "kernel.py"
     f.write_text(f.read_text() + "\n# changed\n")
-    assert jit._source_key() != k0
+    assert jit.source_key() != k0

@@ -153,8 +153,8 @@ def _viewer_can_parse(sch: dict, where: str) -> None:
 
 
 def test_every_schema_is_one_foxglove_and_lichtblick_parse():
-    from snakevhc.app.record.bus import _schemas
+    from snakevhc.app.record.bus import schemas
     sims = [schema.state_schema(), schema.cmd_schema(), schema.record_schema(RECORD_FIELDS), schema.event_schema(),
             schema.params_schema(), schema.scenario_schema()]
-    for i, js in enumerate(sims + [js for _, js in _schemas().values()]):
+    for i, js in enumerate(sims + [js for _, js in schemas().values()]):
         _viewer_can_parse(json.loads(js), f"schema {i}")
