@@ -383,6 +383,10 @@ class RobotLink(RunControl):
             return "wait"
         return "lockstep" if self.lockstep else "tick"
 
+    def latency(self, now: float) -> float:
+        """Seconds since the state the held command answers was (last) sent: the link's round trip."""
+        return now - float(self.pub[self.latest[1] % RING])
+
     def answered(self) -> bool:
         """Lockstep: the command answering the state being waited for is held."""
         return self.latest is not None and self.latest[1] == self.seq

@@ -340,3 +340,11 @@ def test_reset_scenarios_and_noise_changes_are_checked():
         scenario_for_reset(sc, {"robot.N": 1})
     assert noise_change({"noise": {"sigma_p": 0.01}}) == {"sigma_p": 0.01}
     assert noise_change({"noise": 3}) is None and noise_change(None) is None
+
+
+def test_latency_is_measured_from_the_last_send_of_the_answered_state():
+    lk = link()
+    s, _ = lk.publish(1.0)
+    lk.republish(1.01)
+    assert lk.on_cmd(cmd(1, s, [0.1, 0.2, 0.3]), 1.012) is None
+    assert math.isclose(lk.latency(1.012), 0.002)

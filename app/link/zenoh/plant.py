@@ -180,7 +180,7 @@ class PlantNode:
                 now = time.perf_counter()
                 with self.lock:
                     if self.link.on_cmd(s.payload.to_bytes(), now) is None:
-                        self.lat.add(now - self.link.pub[self.link.latest[1] % len(self.link.pub)])
+                        self.lat.add(self.link.latency(now))
                 if self.link.answered():
                     self.answer.set()
         except zenoh.ZError:
