@@ -91,7 +91,7 @@ def duration(text: str) -> float:
 
 def time_scale(text: str) -> float:
     """A time scale, by the local loop's own rule (app.link.robot.scale_value)."""
-    from snakevhc.app.link.robot import MAX_SCALE, scale_value
+    from snakevhc.app.link.robot import MAX_SCALE, scale_value  # here: only a --scale pays the import
     v = _number(text)
     try:
         return scale_value(v)
