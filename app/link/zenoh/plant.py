@@ -129,7 +129,8 @@ class PlantNode:
         ua = self.plant.apply(u)
         self.periods += 1
         if self.record_path:
-            self.rec.add(time.time(), self.plant.t, self.link.seq, self.link.flags(), ua, self.link.owner or 0, late)
+            epoch = (self.link.owner or 0) if np.any(ua) else 0  # whose command drove this period (0: none)
+            self.rec.add(time.time(), self.plant.t, self.link.seq, self.link.flags(), ua, epoch, late)
         y = self.plant.measure()
         if runaway(self.plant.x) or runaway(y):
             with self.lock:
