@@ -164,7 +164,7 @@ class ControllerNode:
                 continue
             self.log.note("stale", f"state stale ({age * 1e3:.0f} ms): link lost, not commanding")
             try:
-                self.publish_telemetry(dict(self.last_tele), True, wire.CTRL_STALE, state_age=age)
+                self.publish_telemetry(self.run.telemetry(self.last_tele, {}), True, wire.CTRL_STALE, state_age=age)
             except Exception:  # noqa: BLE001 - a closed session while stopping
                 pass
 
