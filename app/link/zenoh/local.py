@@ -84,8 +84,9 @@ class LiveLoop:
     # ---- the loop
     def handle_event(self, ev):
         act = self.rc.event(ev)
-        for _kind, msg in self.rc.take_notes():
-            say(msg)
+        for kind, msg in self.rc.take_notes():
+            if kind == "refused":  # a bad event; e-stop and divergence are in the published flags
+                say(msg)
         if act and act[0] == "reset":
             with self._lock:  # parameters accepted just before the reset apply to the new run
                 sc, self._pending = self._pending or self.base, None
