@@ -15,6 +15,9 @@ monotonic clock, seconds). Two layers:
   * divergence: a non-finite or runaway plant state latches DIVERGED; robot time stops,
     zero torque, the last finite measurement is published until ``reset``.
 
+``LocalRun(RunControl)`` - a robot simulated in the adapter's own process: plus a time scale
+  (``resume`` with ``scale``) and a status report without owner, drops or watchdog.
+
 ``RobotLink(RunControl)`` - commands from controllers over a wire:
   * a command is *accepted* only if it decodes (schema, size, finite, reserved = 0, joint
     count), answers a state of the current robot epoch, that state is recent (published at
@@ -40,7 +43,6 @@ from __future__ import annotations
 
 import collections
 import math
-import random
 
 import numpy as np
 
@@ -52,11 +54,40 @@ BAD_INPUT_REASONS = frozenset({"bad", "foreign"})
 MAX_STEP = 100_000
 RING = 4096          # publication times kept for the recent-states window
 MAX_TOKENS = 256     # controller liveliness tokens remembered
+MAX_SCALE, FAST = 1000.0, 0.0  # a local run's time scale: 0 runs as fast as possible
 
 
-def new_epoch() -> int:
-    """A random non-zero u32 run id."""
-    return random.SystemRandom().randrange(1, 2**32)
+def torque_limit_error(sc, allow_inf: bool) -> str | None:
+    """Why a robot may not run with this scenario's torque limit (``robot.u_max``), or None."""
+    if allow_inf or math.isfinite(sc.robot.u_max):
+        return None
+    return ("robot.u_max is infinite: a plant node needs a finite torque limit (--set robot.u_max=...); "
+            "--no-torque-limit runs without one (simulation only)")
+
+
+def scale_value(v) -> float:
+    """A valid time scale: 0 (as fast as possible) or in [0.01, MAX_SCALE]."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"scale must be a finite number, got {v!r}")
+    if float(v) != FAST and not 0.01 <= v <= MAX_SCALE:
+        raise ValueError(f"scale must be 0 (as fast as possible) or in [0.01, {MAX_SCALE:g}], got {v!r}")
+    return float(v)
+
+
+def scenario_for_reset(sc, changes, allow_inf: bool = True):
+    """The scenario a ``reset`` event asks for (``changes`` applied); ValueError naming the key if refused."""
+    new = sc.with_overrides(changes) if changes else sc
+    if (msg := torque_limit_error(new, allow_inf)):
+        raise ValueError(msg)
+    return new
+
+
+def noise_change(values):
+    """The sensor-noise table a ``set`` event carries for a simulated robot (the controller forwards
+    noise changes), or None."""
+    if isinstance(values, dict) and isinstance(values.get("noise"), dict):
+        return values["noise"]
+    return None
 
 
 def runaway(x, limit: float = X_MAX) -> bool:
@@ -65,30 +96,11 @@ def runaway(x, limit: float = X_MAX) -> bool:
     return not bool(np.all(np.isfinite(x))) or bool(np.any(np.abs(x) > limit))
 
 
-class LogLimiter:
-    """Rate-limited log lines: the first of a kind at once, then one summary per ``every`` s."""
-
-    def __init__(self, every: float = 5.0):
-        self.every = float(every)
-        self.last: dict[str, float] = {}
-        self.held: dict[str, int] = collections.Counter()
-
-    def __call__(self, kind: str, msg: str, now: float) -> str | None:
-        """The line to print now, or None (counted into the next summary of that kind)."""
-        t = self.last.get(kind)
-        if t is not None and now - t < self.every:
-            self.held[kind] += 1
-            return None
-        self.last[kind] = now
-        n = self.held.pop(kind, 0)
-        return msg + (f" (+{n} more since)" if n else "")
-
-
 class RunControl:
     """pause, step n, e-stop latch, reset request and divergence of one run (see the module docstring)."""
 
     def __init__(self, paused: bool = False, epoch: int | None = None):
-        self.epoch = epoch or new_epoch()
+        self.epoch = epoch or wire.new_epoch()
         self.paused = bool(paused)
         self.steps_left = 0
         self.estop = False
@@ -99,6 +111,12 @@ class RunControl:
 
     def note(self, kind: str, msg: str) -> None:
         self.notes.append((kind, msg))
+
+    def take_notes(self) -> list:
+        """The (kind, message) notes since the last call, for the adapter's log."""
+        out = list(self.notes)
+        self.notes.clear()
+        return out
 
     def event(self, ev: dict):
         """Apply a decoded event; returns an action for the adapter or None.
@@ -136,7 +154,7 @@ class RunControl:
 
     def reset(self, paused=None, epoch: int | None = None) -> None:
         """A new run: new epoch, e-stop and divergence cleared, no steps pending."""
-        self.epoch = epoch or new_epoch()
+        self.epoch = epoch or wire.new_epoch()
         self.estop = False
         self.diverged = None
         self.saturated = False
@@ -177,6 +195,48 @@ class RunControl:
         return f
 
 
+class LocalRun(RunControl):
+    """RunControl of a robot simulated in the same process (no wire in between): a time scale set by
+    ``resume`` with ``scale``, and a status report in the shape of RobotLink.status."""
+
+    def __init__(self, paused: bool = False, scale: float = 1.0, epoch: int | None = None):
+        super().__init__(paused, epoch)
+        self.scale = scale_value(scale)
+        self.k0, self.t0 = 0, 0.0
+
+    def event(self, ev: dict):
+        if ev.get("event") == "resume" and "scale" in ev:
+            try:
+                self.scale = scale_value(ev["scale"])
+            except ValueError as exc:
+                self.note("refused", f"resume: {exc}")
+        return super().event(ev)
+
+    def anchor(self, k: int, now: float) -> None:
+        """Robot period k is due at wall time now (start, event, pause): earlier wall time is not owed."""
+        self.k0, self.t0 = k, now
+
+    def due(self, k: int, now: float, T: float, cap: int) -> int:
+        """Periods owed at wall time now (robot time tracks wall time x scale from the anchor; scale 0:
+        ``cap``), at most ``cap``; far behind (over 20 chunks: a slow machine) it re-anchors, not catching up."""
+        n = cap if self.scale == FAST else self.k0 + int((now - self.t0) * self.scale / T) - k
+        if n > 20 * cap:
+            self.anchor(k, now)
+        return min(n, cap) if n > 0 else 0
+
+    def wait(self, k: int, now: float, T: float) -> float:
+        """Wall time [s] until period k + 1 is owed (scale > 0)."""
+        return self.t0 + (k - self.k0 + 1) * T / self.scale - now
+
+    def status(self, t: float, seq: int, flags: int, u_max: float) -> dict:
+        """The run's report (the ``status`` key; see wire.encode_status): no owner, drops or watchdog."""
+        return dict(t=t, epoch=self.epoch, seq=seq, flags=wire.flag_names(flags), flag_bits=flags, owner=None,
+                    owner_alive=None, drops=dict.fromkeys(DROP_REASONS, 0), last_drop={"reason": "", "detail": ""},
+                    watchdog={"tripped": False, "timeout_s": None, "trips": 0}, started=True,
+                    periods=self.periods, steps_left=self.steps_left, diverged=self.diverged, mode="local",
+                    scale=self.scale, saturation={"saturated": self.saturated, "u_max": u_max, "periods": None})
+
+
 class RobotLink(RunControl):
     """RunControl plus commands from controllers: watchdog, ownership, drops (module docstring)."""
 
@@ -184,7 +244,7 @@ class RobotLink(RunControl):
                  handover: bool = False, release_after: float = 1.0, paused: bool = False, epoch: int | None = None):
         super().__init__(paused, epoch)
         if not u_max > 0:
-            raise ValueError(f"u_max must be > 0, got {u_max!r}")
+            raise ValueError(f"robot.u_max must be > 0, got {u_max!r}")
         if not watchdog > 0 or not math.isfinite(watchdog):
             raise ValueError(f"watchdog must be a finite time > 0, got {watchdog!r}")
         self.n_joints = int(n_joints)
@@ -209,16 +269,23 @@ class RobotLink(RunControl):
         self.wd_tripped = False
         self.wd_trips = 0
         self.sat_periods = 0
+        self.missed = 0              # real time: periods whose tick came before the answer to the last state
+        self.pub_period = None       # (period index, robot epoch) of the latest new state
         self.zero = np.zeros(self.n_joints)
 
     # ---- states out
-    def publish(self, now: float) -> tuple[int, int]:
-        """A new state is published now: (its seq, its flags). Clears BAD_INPUT."""
+    def publish(self, now: float, period: int | None = None) -> tuple[int, int]:
+        """A new state (of robot period ``period``) is published now: (its seq, its flags). Clears BAD_INPUT."""
         flags = self.flags()
+        self.pub_period = (period, self.epoch)
         self.seq += 1
         self.pub[self.seq % RING] = self.first_pub = now
         self.bad_since = False
         return self.seq, flags
+
+    def published(self, period: int) -> bool:
+        """The state of robot period ``period`` of this epoch is out already (one new state per period)."""
+        return self.seq >= self.seq0 and self.pub_period == (period, self.epoch)
 
     def republish(self, now: float) -> int:
         """The current state is re-sent now (same seq, current flags): its publication time is refreshed."""
@@ -309,6 +376,17 @@ class RobotLink(RunControl):
         self.owner, self.owner_seq, self.latest = None, -1, None
         return True
 
+    def next_period(self) -> str:
+        """What the robot loop does next: "wait" (paused, diverged, or in real time no command yet:
+        re-send the state and wait), "lockstep" (wait for the answer to this period's state) or "tick"."""
+        if self.budget(1) == 0 or not (self.started or self.lockstep):
+            return "wait"
+        return "lockstep" if self.lockstep else "tick"
+
+    def latency(self, now: float) -> float:
+        """Seconds since the state the held command answers was (last) sent: the link's round trip."""
+        return now - float(self.pub[self.latest[1] % RING])
+
     def answered(self) -> bool:
         """Lockstep: the command answering the state being waited for is held."""
         return self.latest is not None and self.latest[1] == self.seq
@@ -344,6 +422,15 @@ class RobotLink(RunControl):
         self.sat_periods += self.saturated
         return np.clip(u, -self.u_max, self.u_max)
 
+    def period(self, now: float) -> np.ndarray:
+        """One period runs now: the torques to apply (see ``torque``); counts a real-time miss when
+        no answer to the latest state has arrived by this tick (the held command or none applies)."""
+        u = self.torque(now)
+        self.advanced(1)
+        if not self.lockstep and (self.latest is None or self.latest[1] != self.seq):
+            self.missed += 1
+        return u
+
     def reset(self, paused=None, epoch: int | None = None, n_joints: int | None = None,
               u_max: float | None = None) -> None:
         """A new robot epoch; state seq continues, commands of earlier epochs become ``other_epoch``."""
@@ -353,7 +440,7 @@ class RobotLink(RunControl):
             self.zero = np.zeros(self.n_joints)
         if u_max is not None:
             if not u_max > 0:
-                raise ValueError(f"u_max must be > 0, got {u_max!r}")
+                raise ValueError(f"robot.u_max must be > 0, got {u_max!r}")
             self.u_max = float(u_max)
         self.seq0 = self.seq + 1
         self.latest = None
@@ -371,3 +458,10 @@ class RobotLink(RunControl):
                                "periods": self.sat_periods},
                 "periods": self.periods, "steps_left": self.steps_left, "started": self.started,
                 "diverged": self.diverged, "mode": "lockstep" if self.lockstep else "realtime"}
+
+    def summary(self, periods: int, missed: int = 0) -> dict:
+        """Counters of the whole node run for its exit line and record (``missed``: the clock's overruns)."""
+        missed += self.missed
+        return dict(periods=periods, missed=missed, miss_share=missed / periods if periods else 0.0,
+                    watchdog_trips=self.wd_trips, drops=dict(self.drops),
+                    **{k: self.drops[k] for k in ("bad", "stale", "duplicate", "foreign")})

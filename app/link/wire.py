@@ -33,12 +33,14 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import re
 import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from snakevhc.app.runtime.fields import TELEMETRY_FIELDS
 from snakevhc.sim.layout import measurement_layout, measurement_size
 
 SCHEMA_VERSION = 1
@@ -68,8 +70,6 @@ CTRL_UNUSABLE = 1 << 2       # the controller could not use the state it answers
 CTRL_FLAGS_MASK = 0x07
 
 # telemetry fields, in payload order: schema 1's 29, then appended ones (app.runtime.fields)
-from snakevhc.app.runtime.fields import TELEMETRY_FIELDS  # noqa: E402
-
 TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
 # JSON has no infinity: +-inf travel as +-JSON_INF (params, scenario TOML, dashboards)
@@ -401,6 +401,11 @@ def flag_names(flags: int) -> list[str]:
 
 
 # -- header, epochs and liveliness (controller side of the link) --------------------------------
+
+def new_epoch() -> int:
+    """A random non-zero u32 run id (header ``epoch``)."""
+    return random.SystemRandom().randrange(1, 2**32)
+
 
 def peek_header(buf):
     """(type, n, flags, epoch, seq, t) of any schema-1 message; WireError if the header is unusable.

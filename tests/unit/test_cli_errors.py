@@ -60,7 +60,8 @@ BAD_INPUT = {
         ["paper-circle", "--grid", "gains.K_tran=0.2:1.2:3", "--scheduler", "garbage"],
     ],
     "tune": [
-        ["paper-circle", "--vary", "gains.K_tran=1"], ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--objective", "x"],
+        ["paper-circle", "--vary", "gains.K_tran=1"],
+        ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--objective", "x"],
         ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--trials", "0"],
         ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--constraint", "P3"],
         ["paper-circle", "--vary", "gains.K_tran=0.1:2", "--out", "/nonexistent/x.json"],
@@ -135,7 +136,7 @@ def test_serve_scale_check_is_the_local_loops(scale):
     import argparse
 
     from snakevhc.app.cli.validate import time_scale
-    from snakevhc.app.link.zenoh.local import scale_value
+    from snakevhc.app.link.robot import scale_value
     try:
         ok_loop = scale_value(float(scale)) is not None
     except ValueError:

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from snakevhc.app.link import wire
+from snakevhc.app.link.ratelog import RateLimitedLog
 from snakevhc.app.link.robot import (
     BAD_INPUT_REASONS,
     DROP_REASONS,
     MAX_STEP,
-    LogLimiter,
     RobotLink,
     RunControl,
     runaway,
@@ -231,11 +231,25 @@ def test_status_report_is_json_and_names_every_reason():
     assert wire.decode_status(wire.encode_status("sim", inf.status(0.0, 0.0)))["saturation"]["u_max"] is None
 
 
-def test_log_limiter_summarises_a_flood():
-    lim = LogLimiter(every=5.0)
-    out = [lim("watchdog", "trip", t * 0.1) for t in range(200)]
-    lines = [o for o in out if o]
-    assert len(lines) == 4 and lines[1] == "trip (+49 more since)"
+def test_a_flood_of_notes_is_rate_limited():
+    lines, now = [], [0.0]
+    log = RateLimitedLog(lines.append, interval=5.0, clock=lambda: now[0])
+    for k in range(200):
+        now[0] = k * 0.1
+        log.note("watchdog", "trip")
+    assert len(lines) == 4 and lines[1] == "trip (49 more in 5.0 s)" and log.summary() == "watchdog 200"
+
+
+def test_period_counts_real_time_misses_and_records_the_publication_period():
+    lk = link()
+    assert not lk.published(0)
+    seq, _ = lk.publish(0.0, period=0)
+    assert lk.published(0) and not lk.published(1)
+    lk.period(0.001)  # no answer yet: a miss
+    assert lk.missed == 1 and lk.summary(1)["missed"] == 1
+    assert lk.on_cmd(cmd(1, seq, [0.1, 0.0, 0.2]), 0.002) is None
+    lk.period(0.003)  # the answer to the latest state arrived: no miss
+    assert lk.missed == 1 and lk.summary(2, missed=3)["missed"] == 4
 
 
 def test_history_round_trip():
@@ -272,3 +286,65 @@ def test_a_resent_state_refreshes_its_answer_but_not_the_lockstep_watchdog():
     ls.republish(0.04)
     ls.republish(0.07)
     assert ls.check_watchdog(0.07)  # waited 60 ms for the answer to one state
+
+
+def test_local_run_owes_periods_by_wall_time_times_scale():
+    from snakevhc.app.link.robot import LocalRun
+    run = LocalRun(scale=2.0)
+    run.anchor(100, 10.0)
+    assert run.due(100, 10.0, 0.25, 50) == 0
+    assert run.due(100, 12.5, 0.25, 50) == 20            # 2.5 s of wall time x 2 = 20 periods of 0.25 s
+    assert run.due(100, 30.0, 0.25, 50) == 50            # capped per chunk
+    assert math.isclose(run.wait(120, 12.5, 0.25), 0.125)
+    assert run.due(100, 500.0, 0.25, 50) == 50 and (run.k0, run.t0) == (100, 500.0)  # far behind: re-anchored
+    run.event({"event": "resume", "scale": 0})
+    assert run.scale == 0.0 and run.due(100, 500.0, 0.25, 7) == 7   # scale 0: as fast as possible
+    run.event({"event": "resume", "scale": 1e9})
+    assert run.scale == 0.0 and run.take_notes()[0][0] == "refused" and not run.paused
+    st = run.status(1.5, 3, run.flags(), 2.0)
+    assert st["mode"] == "local" and st["scale"] == 0.0 and st["owner"] is None
+
+
+def test_telemetry_rows_take_record_columns_and_fill_the_rest():
+    from snakevhc.app.runtime.fields import REC, REC_SIZE, telemetry_rows
+    rec = np.arange(2 * REC_SIZE, dtype=float).reshape(2, -1)
+    rows = telemetry_rows(rec, {"latency": 0.0, "not_a_field": 1.0})
+    assert rows.shape == (2, 1 + wire.TELEMETRY_SIZE) and np.all(rows[:, 0] == rec[:, REC["t"]])
+    i = 1 + wire.TELEMETRY_FIELDS.index("h")
+    assert np.all(rows[:, i] == rec[:, REC["h"]]) and np.all(rows[:, 1 + wire.TELEMETRY_FIELDS.index("latency")] == 0)
+    assert np.isnan(rows[:, 1 + wire.TELEMETRY_FIELDS.index("P1")]).all()
+
+
+def test_next_period_waits_until_a_command_in_real_time_and_while_paused():
+    rt, ls = link(), link(lockstep=True)
+    assert rt.next_period() == "wait" and ls.next_period() == "lockstep"   # real time: no command yet
+    bound(rt)
+    assert rt.next_period() == "tick"
+    rt.event({"event": "pause"})
+    ls.event({"event": "pause"})
+    assert rt.next_period() == "wait" and ls.next_period() == "wait"
+    ls.event({"event": "step", "n": 2})
+    assert ls.next_period() == "lockstep"
+    ls.diverge("test")
+    assert ls.next_period() == "wait"
+
+
+def test_reset_scenarios_and_noise_changes_are_checked():
+    from snakevhc.app.link.robot import noise_change, scenario_for_reset
+    from snakevhc.app.scenario import load_scenario
+    sc = load_scenario("paper-circle", ["robot.u_max=2"])
+    assert scenario_for_reset(sc, {}) is sc and scenario_for_reset(sc, {"robot.N": 6}).robot.N == 6
+    with pytest.raises(ValueError, match="robot.u_max"):
+        scenario_for_reset(sc, {"robot.u_max": math.inf}, allow_inf=False)
+    with pytest.raises(ValueError, match="robot.N"):
+        scenario_for_reset(sc, {"robot.N": 1})
+    assert noise_change({"noise": {"sigma_p": 0.01}}) == {"sigma_p": 0.01}
+    assert noise_change({"noise": 3}) is None and noise_change(None) is None
+
+
+def test_latency_is_measured_from_the_last_send_of_the_answered_state():
+    lk = link()
+    s, _ = lk.publish(1.0)
+    lk.republish(1.01)
+    assert lk.on_cmd(cmd(1, s, [0.1, 0.2, 0.3]), 1.012) is None
+    assert math.isclose(lk.latency(1.012), 0.002)
