@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import control as ct
 import numpy as np
 
-import control as ct
 from snakevhc.control.stage1_body_shape import gait_terms
 from snakevhc.control.stage2_speed import psi_times
 
