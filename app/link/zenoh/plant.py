@@ -49,8 +49,13 @@ class PlantNode:
         self.cmd_sub = session.declare_subscriber(self.keys.cmd, zenoh.handlers.FifoChannel(1024))
         self.ev_sub = session.declare_subscriber(self.keys.events, self._on_event)
         self.token = session.liveliness().declare_token(self.keys.alive_plant)
+        self.run_token = self._announce()  # alive/plant/<epoch>: controllers answer only this run's states
         self.ctl_watch = session.liveliness().declare_subscriber(self.keys.alive_controller + "/**", self._on_alive,
                                                                  history=True)
+
+    def _announce(self):
+        """The liveliness token of the current robot run (its epoch)."""
+        return self.session.liveliness().declare_token(wire.alive_key(self.keys.alive_plant, self.link.epoch))
 
     def _new_plant(self, sc):
         self.sc, self.plant, self.N = sc, Plant(sc), sc.robot.N
@@ -109,6 +114,8 @@ class PlantNode:
         self._new_plant(sc)
         with self.lock:
             self.link.reset(paused, n_joints=sc.robot.N - 1, u_max=sc.robot.u_max)
+        old, self.run_token = self.run_token, self._announce()
+        old.undeclare()
         self.say(f"reset: t = 0, new epoch {self.link.epoch:08x}, N = {sc.robot.N}, {sc.controller}"
                  + (f", set {json.dumps(changes)}" if changes else ""))
 
