@@ -16,11 +16,12 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
+from snakevhc.app.runtime.fields import HISTORY_FIELDS
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.sensors import reconstruct_np
 
 HIST_MAX = 120_000  # rows kept (31 float64 each: ~30 MB); beyond it the older half is thinned
-HIST_FIELDS = ("t",) + wire.TELEMETRY_FIELDS
+HIST_FIELDS = HISTORY_FIELDS
 
 
 class Observer:

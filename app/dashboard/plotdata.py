@@ -8,6 +8,10 @@ import math
 
 import numpy as np
 
+from snakevhc.app.runtime.fields import HIST
+
+T = HIST["t"]  # the robot-time column of history rows
+
 NICE = (1.0, 2.0, 5.0)
 
 
@@ -24,19 +28,19 @@ def nice_ceil(x: float) -> float:
 
 
 def window(H: np.ndarray, seconds: float):
-    """(rows, x, (x_lo, x_hi)) of history H (column 0 = robot t) for a window of the last
+    """(rows, x, (x_lo, x_hi)) of history H (column T = robot t) for a window of the last
     `seconds` (x = t - t_newest over [-seconds, 0]), or the whole run (x = t over [0, nice])."""
     if math.isfinite(seconds):
         if len(H) == 0:
             return H, np.zeros(0), (-seconds, 0.0)
-        t_now = H[-1, 0]
-        k = int(np.searchsorted(H[:, 0], t_now - seconds))
+        t_now = H[-1, T]
+        k = int(np.searchsorted(H[:, T], t_now - seconds))
         H = H[k:]
-        return H, H[:, 0] - t_now, (-float(seconds), 0.0)
+        return H, H[:, T] - t_now, (-float(seconds), 0.0)
     if len(H) == 0:
         return H, np.zeros(0), (0.0, 1.0)
-    lo = float(min(0.0, H[0, 0]))
-    return H, H[:, 0].copy(), (lo, lo + nice_ceil(float(H[-1, 0]) - lo))
+    lo = float(min(0.0, H[0, T]))
+    return H, H[:, T].copy(), (lo, lo + nice_ceil(float(H[-1, T]) - lo))
 
 
 def envelope(x: np.ndarray, ys, lo: float, hi: float, bins: int):

@@ -80,6 +80,10 @@ TELEMETRY_SIZE = len(TELEMETRY_FIELDS)
 
 CSV_HEADER = ",".join(RECORD_FIELDS)
 
+# rows of the wire's history messages, and of the page's plots and exports: robot time, then telemetry
+HISTORY_FIELDS = ("t",) + TELEMETRY_FIELDS
+HIST = {n: i for i, n in enumerate(HISTORY_FIELDS)}
+
 # record columns the engine computes itself
 R_T, R_UNORM, R_UABSMAX, R_PX, R_PY, R_THETA_N, R_HTRUE = (
     REC[n] for n in ("t", "u_norm", "u_absmax", "px", "py", "theta_N", "h_true"))
@@ -120,7 +124,7 @@ def telemetry_rows(rec, values: dict):
     """(m, 1 + TELEMETRY_SIZE) rows (t, TELEMETRY_FIELDS...) of engine records (m, REC_SIZE);
     ``values`` (by name) fill fields the records do not carry; the rest stay NaN."""
     out = np.full((len(rec), 1 + len(_TELE_COLS)), np.nan)
-    out[:, 0] = rec[:, REC["t"]]
+    out[:, HIST["t"]] = rec[:, REC["t"]]
     have = _TELE_COLS >= 0
     out[:, 1:][:, have] = rec[:, _TELE_COLS[have]]
     for k, v in values.items():

@@ -194,7 +194,7 @@ RAW_INDEX = [
 ]
 # modules other parts still have to convert (the test fails when one of them becomes clean,
 # so this list only shrinks)
-NOT_YET = {"app/dashboard/ui.py", "app/dashboard/observer.py"}
+
 
 
 def _raw_index_lines():
@@ -213,9 +213,8 @@ def _raw_index_lines():
 
 def test_no_raw_numeric_indices_into_packed_arrays():
     found = _raw_index_lines()
-    bad = [ln for rel, lines in found.items() if rel not in NOT_YET for ln in lines]
+    bad = [ln for lines in found.values() for ln in lines]
     assert not bad, "index packed arrays by the names of the layout modules:\n" + "\n".join(bad)
-    assert not (NOT_YET - set(found)), f"now clean, remove from NOT_YET: {sorted(NOT_YET - set(found))}"
     # the pattern does catch what it is meant to
     assert any(p.search("rec[:, 3]") for p in RAW_INDEX) and any(p.search("cs[2] = 0") for p in RAW_INDEX)
     assert any(p.search("x[N + 1]") for p in RAW_INDEX) and not any(p.search("cs[CS_PHI0]") for p in RAW_INDEX)
