@@ -9,13 +9,16 @@ the controller's model and the plant scenario: it is a model prediction, not the
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from snakevhc.app.link import wire
 from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation
+from snakevhc.app.scenario import ScenarioError
 from snakevhc.control.metrics import Metrics, compute_metrics
 
 DEFAULT_HORIZON_S = 60.0
@@ -61,4 +64,59 @@ def shadow_run(sim: Simulation, changes: dict | None = None, horizon_s: float = 
     return ShadowResult(rec, f.status, t_start, horizon_s, wall, metrics)
 
 
-__all__ = ["shadow_run", "ShadowResult", "DEFAULT_HORIZON_S"]
+MAX_ROWS = 2000      # rows a shadow reply carries at most
+MAX_HORIZON_S = 600.0
+
+
+def shadow_key(robot: str) -> str:
+    """The queryable a loop that can fork itself serves shadow runs on."""
+    return f"snakevhc/{robot}/shadow"
+
+
+def shadow_rows(rec: np.ndarray, k0: int, every: int = 10, max_rows: int = MAX_ROWS) -> np.ndarray:
+    """Rows (t, TELEMETRY_FIELDS...) of records that start at period k0, sampled on the periods the
+    loop's history uses (k multiple of ``every``; coarser by whole multiples beyond ``max_rows``)."""
+
+    stride = max(1, int(every))
+    while len(rec) // stride > max_rows:
+        stride *= 2
+    first = (-k0) % stride
+    r = rec[first::stride]
+    out = np.full((len(r), 1 + len(wire.TELEMETRY_FIELDS)), np.nan)
+    out[:, 0] = r[:, REC["t"]]
+    for i, k in enumerate(wire.TELEMETRY_FIELDS):
+        if k in REC:
+            out[:, 1 + i] = r[:, REC[k]]
+    return out
+
+
+def shadow_reply(sim: Simulation, body: dict, k0: int, every: int = 10, epoch: int = 0) -> dict:
+    """The JSON reply of the shadow queryable for request ``{"set": {...}, "horizon_s": 60}``: rows
+    (``fields``, ``rows`` with null for NaN) of the prediction from period k0, its P1-P4 and wall time."""
+
+    if not isinstance(body, dict):
+        return {"ok": False, "error": "the request must be a JSON object {\"set\": {...}, \"horizon_s\": s}"}
+    changes = body.get("set") or {}
+    horizon = body.get("horizon_s", DEFAULT_HORIZON_S)
+    if not isinstance(changes, dict):
+        return {"ok": False, "error": f"set: must be a table of dotted keys, got {type(changes).__name__}"}
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not 0 < horizon <= MAX_HORIZON_S:
+        return {"ok": False, "error": f"horizon_s: must be in (0, {MAX_HORIZON_S:g}] s, got {horizon!r}"}
+    try:
+        res = shadow_run(sim, changes, float(horizon))
+    except (ScenarioError, ValueError) as exc:
+        return {"ok": False, "error": str(exc)}
+    rows = shadow_rows(res.records, k0, every)
+    m = res.metrics
+    metrics = {k: _json_num(getattr(m, k, math.nan)) for k in ("P1", "P2", "P3", "P4")} if m is not None else {}
+    return {"ok": True, "t0": res.t0, "k0": int(k0), "epoch": int(epoch), "horizon_s": float(horizon),
+            "status": int(res.status), "wall_s": res.wall_s, "metrics": metrics,
+            "fields": ["t", *wire.TELEMETRY_FIELDS], "rows": [[_json_num(v) for v in r] for r in rows.tolist()]}
+
+
+def _json_num(v):
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+__all__ = ["shadow_run", "shadow_reply", "shadow_rows", "shadow_key", "ShadowResult", "DEFAULT_HORIZON_S"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import math
 import signal
 import sys
@@ -23,6 +24,7 @@ from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
 from snakevhc.app.link.robot import DROP_REASONS, RunControl
 from snakevhc.app.link.zenoh.session import add_session_args, session_from_args
+from snakevhc.app.record.shadow import shadow_key, shadow_reply
 from snakevhc.app.runtime.fields import REC
 from snakevhc.app.runtime.simulation import Simulation, add_records
 from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT
@@ -67,6 +69,7 @@ class LiveLoop:
         self.rc, self.seq, self.hseq = RunControl(paused), 0, 0
         self._lock, self._pending, self._stop = threading.Lock(), None, threading.Event()
         self._events = collections.deque(maxlen=256)
+        self._shadows = collections.deque(maxlen=4)  # shadow-run queries waiting for the loop's next chunk
         self.periods_run, self.compute_s = 0, 0.0
         self._new_run()
         self.params = ParamsService(self._get_scenario, self._apply_scenario, settable=SETTABLE + ("robot",))
@@ -74,6 +77,7 @@ class LiveLoop:
         self.pubs = {k: put(getattr(self.keys, k)) for k in ("state", "telemetry", "history", "status")}
         self.handles = [session.declare_queryable(self.keys.params, self._on_query),
                         session.declare_subscriber(self.keys.events, self._on_event),
+                        session.declare_queryable(shadow_key(robot), self._on_shadow_query),
                         session.liveliness().declare_token(self.keys.alive_plant),
                         session.liveliness().declare_token(self.keys.alive_controller), *self.pubs.values()]
 
@@ -189,6 +193,7 @@ class LiveLoop:
         while not self._stop.is_set():
             while self._events:
                 self.handle_event(self._events.popleft())
+            self._start_shadows()
             with self._lock:
                 pending, self._pending = self._pending, None
             if pending is not None:
@@ -213,6 +218,29 @@ class LiveLoop:
                 time.sleep(min(max(wait, 0.0), 0.01, max(next_pub - time.perf_counter(), 0.0)) or 0.0002)
             else:
                 time.sleep(0)  # let the Zenoh threads in
+
+    # ---- shadow runs: a fork of the live Simulation run ahead with proposed values, off the loop thread
+    def _on_shadow_query(self, query):
+        """Zenoh thread: queue the query; the loop forks at its next chunk boundary (never mid-advance)."""
+        self._shadows.append(query)
+
+    def _start_shadows(self):
+        while self._shadows:
+            query = self._shadows.popleft()
+            fork = self.sim.fork()
+            threading.Thread(target=self._shadow_reply, args=(query, fork, self.sim.k, self.rc.epoch),
+                             name="shadow-run", daemon=True).start()
+
+    def _shadow_reply(self, query, fork, k0, epoch):
+        try:
+            body = json.loads(bytes(query.payload.to_bytes()).decode()) if query.payload else {}
+            reply = shadow_reply(fork, body, k0, self.every, epoch)
+        except Exception as exc:  # noqa: BLE001 - a bad query never stops the loop
+            reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        try:
+            query.reply(query.key_expr, json.dumps(reply, allow_nan=False).encode())
+        except Exception as exc:  # noqa: BLE001
+            print(f"snakevhc live: shadow reply failed: {exc}", file=sys.stderr)
 
     def _cost(self):
         return self.compute_s / self.periods_run if self.periods_run > 100 else 2e-5
