@@ -51,6 +51,36 @@ def what_differs(log, log_n: int, fmt=None) -> str:
     return ", ".join(out)
 
 
+def last_n(log) -> int:
+    """The number of the newest change-log entry (0 if none)."""
+    entries = list(log.entries)
+    return entries[-1].n if entries else 0
+
+
+def from_timeline(tl, fields, name: str) -> Pinned:
+    """A recording's telemetry (``app.record.timeline.Timeline``) as a pinned run: columns by name
+    (robot ``t`` if recorded, else the recording time), NaN for fields it lacks, its last P1-P4."""
+    n = len(tl)
+    rows = np.full((n, len(fields)), np.nan)
+    for i, f in enumerate(fields):
+        if f in tl.columns:
+            rows[:, i] = tl.columns[f]
+    if "t" not in tl.columns:
+        rows[:, 0] = tl.t_rec
+    keep = np.isfinite(rows[:, 0])
+    rows = rows[keep]
+    if len(rows) > 1:  # one run: a reset inside the recording starts again at t = 0; keep the first run
+        back = np.flatnonzero(np.diff(rows[:, 0]) < 0)
+        if len(back):
+            rows = rows[: back[0] + 1]
+    metrics = {}
+    for k, _ in METRICS:
+        col = tl.columns.get(k)
+        fin = col[np.isfinite(col)] if col is not None else np.zeros(0)
+        metrics[k] = float(fin[-1]) if len(fin) else math.nan
+    return Pinned(name, rows, metrics, kind="recording")
+
+
 def label_of(pin: Pinned, log) -> str:
     """The name a pinned run is shown with: what differs from it now, else its own name."""
     if pin.kind == "prediction":

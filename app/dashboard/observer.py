@@ -16,6 +16,7 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
+from snakevhc.app.record.shadow import shadow_key
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.sensors import reconstruct_np
 
@@ -176,6 +177,11 @@ class Observer:
         if r.get("ok") and not dry_run:
             self._cache(r)
         return r
+
+    def shadow(self, changes: dict, horizon_s: float, timeout: float = 30.0) -> dict:
+        """Ask the loop to run ``changes`` ahead from its live state (a fork of its simulation); the
+        reply has no ``ok`` True when nothing serves the key (a real robot, a remote node)."""
+        return request(self.session, shadow_key(self.keys.robot), {"set": changes, "horizon_s": horizon_s}, timeout)
 
     def _cache(self, reply):
         try:

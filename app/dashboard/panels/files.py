@@ -28,6 +28,9 @@ class FilesPanel:
         self.save_sc.on_click(dash.safe(self.on_save))
         self.load_sc = gui.add_upload_button("Load scenario (TOML)", mime_type=".toml,text/plain,application/toml")
         self.load_sc.on_upload(dash.safe(self.on_load))
+        self.load_rec = gui.add_upload_button("Pin a recording (.mcap)", mime_type=".mcap,application/octet-stream",
+                                              hint="Overlay a recorded run on the Plots tab as a reference")
+        self.load_rec.on_upload(dash.safe(self.on_load_recording))
         self.md = gui.add_markdown("")
 
     def describe_source(self):
@@ -52,6 +55,27 @@ class FilesPanel:
                                 change_log=np.array(dash.edits.log.markdown(limit=10_000)))
             ev.client.send_file_download("snakevhc-run.npz", buf.getvalue(), save_immediately=True)
         dash.say(f"sent {len(H)} rows × {len(fields)} columns as {ev.target.value}", client=ev.client)
+
+    def on_load_recording(self, ev):
+        """Read an uploaded MCAP recording's telemetry and pin it on the Plots tab."""
+        import tempfile
+
+        from snakevhc.app.dashboard.compare import from_timeline
+        from snakevhc.app.record.timeline import load_timeline
+        dash, f = self.dash, ev.target.value
+        with tempfile.NamedTemporaryFile(suffix=".mcap") as tmp:
+            tmp.write(f.content)
+            tmp.flush()
+            try:
+                tl = load_timeline(tmp.name, every=max(1, len(f.content) // 50_000_000 + 1))
+            except Exception as exc:  # noqa: BLE001 - any unreadable file is a message, not a crash
+                dash.say(f"{f.name}: not a readable recording: {type(exc).__name__}: {exc}", bad=True,
+                         client=ev.client)
+                return
+        if not len(tl):
+            dash.say(f"{f.name}: the recording has no telemetry rows", bad=True, client=ev.client)
+            return
+        dash.plots.pin(from_timeline(tl, HIST_FIELDS, f"recording {f.name}"), ev.client)
 
     def on_save(self, ev):
         sc = self.dash.sc
