@@ -51,6 +51,27 @@ def what_differs(log, log_n: int, fmt=None) -> str:
     return ", ".join(out)
 
 
+def parse_proposal(text: str, keys) -> dict:
+    """'K_tran = 1.0; gait.v = 0.08' -> {'gains.K_tran': 1.0, 'gait.v': 0.08}: dotted scenario keys (or a
+    name that ends exactly one of ``keys``), values in scenario units; NumberError naming what is wrong."""
+    from snakevhc.app.dashboard.numbers import NumberError, parse_number
+    out = {}
+    for part in (p.strip() for p in str(text or "").split(";")):
+        if not part:
+            continue
+        if "=" not in part:
+            raise NumberError(f"{part!r}: write key = value (entries separated by ';')")
+        k, v = (x.strip() for x in part.split("=", 1))
+        if "." not in k:
+            hits = [key for key in keys if key.rsplit(".", 1)[-1] == k]
+            if len(hits) != 1:
+                raise NumberError(f"{k!r}: " + ("ambiguous: " + " or ".join(hits) if hits else
+                                               "unknown name (use a dotted scenario key, e.g. gains.K_tran)"))
+            k = hits[0]
+        out[k] = parse_number(v, k)
+    return out
+
+
 def last_n(log) -> int:
     """The number of the newest change-log entry (0 if none)."""
     entries = list(log.entries)

@@ -59,3 +59,16 @@ def test_a_recording_timeline_becomes_a_pinned_run(tmp_path):
     pin = compare.from_timeline(load_timeline(path), HIST_FIELDS, "recording r.mcap")
     assert pin.kind == "recording" and len(pin.rows) == 500
     assert np.all(np.diff(pin.rows[:, 0]) > 0) and np.all(np.isfinite(pin.rows[:, HIST_FIELDS.index("h_true")]))
+
+
+def test_a_typed_proposal_names_scenario_keys_and_refuses_what_it_cannot_read():
+    import pytest
+
+    from snakevhc.app.dashboard.numbers import NumberError
+    from snakevhc.app.dashboard.specs import FIELDS
+    assert compare.parse_proposal("K_tran = 1.0; gait.v = 8e-2", FIELDS) == {"gains.K_tran": 1.0, "gait.v": 0.08}
+    assert compare.parse_proposal("  ", FIELDS) == {}
+    for text, msg in (("K_tran 1", "key = value"), ("c_t = 1", "ambiguous"), ("nope = 1", "unknown name"),
+                      ("K_tran = 1,5", "K_tran")):
+        with pytest.raises(NumberError, match=msg):
+            compare.parse_proposal(text, FIELDS)

@@ -66,6 +66,8 @@ class PlotsPanel:
             self.unpin_btn = gui.add_button("Unpin")
             self.unpin_btn.on_click(dash.safe(self.on_unpin))
         with gui.add_folder("Shadow run"):
+            self.proposal = gui.add_text("Proposed change", "", hint="key = value; … in scenario units (e.g. "
+                                         "K_tran = 1.0; gait.v = 0.08). Empty: the pending edits, or the current set")
             self.horizon = gui.add_number("Horizon [s robot time]", 60.0, min=0.1, max=600.0, step=1.0)
             self.predict_btn = gui.add_button("Predict", hint="Run the pending edits (or the current set) ahead from "
                                               "the live state, without applying them")
@@ -130,7 +132,11 @@ class PlotsPanel:
             self.pinned.value = opts[-1]
 
     def proposed_changes(self) -> dict:
-        """The pending edits of the page's fields as params changes (NumberError for a bad text)."""
+        """The proposal typed on this tab, else the pending edits of the page's fields, as params changes
+        (NumberError for a bad text)."""
+        from snakevhc.app.dashboard.specs import FIELDS
+        if self.proposal.value.strip():
+            return compare.parse_proposal(self.proposal.value, FIELDS)
         ch = {}
         for f in self.dash.bank.pending():
             shown = f.parse()
@@ -178,16 +184,13 @@ class PlotsPanel:
         dash, pred = self.dash, self.prediction
         if ev.target.value == "Discard":
             self.prediction = None
-            dash.edits.revert_fields(ev.client)
             self.shadow_md.content = MODEL_NOTE
             self.push(force=True)
             return
         if pred is None:
             dash.say("nothing to apply: press Predict first", bad=True, client=ev.client)
             return
-        if list(dash.bank.pending()):
-            dash.edits.apply_fields(ev.client)
-        elif pred.values:
+        if pred.values:
             dash.edits.propose(pred.values, ev.client, "Plots", f"apply the prediction: {pred.name}")
         else:
             dash.say("the prediction is of the current set: nothing to apply", client=ev.client)
