@@ -60,7 +60,8 @@ class PlotsPanel:
         self._overlay_key = ()
         with gui.add_folder("Compare"):
             self.pin_btn = gui.add_button("Pin as reference", hint="Snapshot this run's rows and P1–P4; the plots "
-                                          "overlay it (dashed) at the same robot time")
+                                          "overlay it (dashed) at the same robot time: after a change, "
+                                          "Reset to run the new set from the same start and compare")
             self.pin_btn.on_click(dash.safe(self.on_pin))
             self.pinned = gui.add_dropdown("Pinned", ("(none)",), initial_value="(none)")
             self.unpin_btn = gui.add_button("Unpin")
@@ -72,7 +73,7 @@ class PlotsPanel:
             self.predict_btn = gui.add_button("Predict", hint="Run the pending edits (or the current set) ahead from "
                                               "the live state, without applying them")
             self.predict_btn.on_click(dash.safe(self.on_predict))
-            pa = gui.add_button_group("Prediction", ("Apply", "Discard"))
+            pa = gui.add_button_group("Prediction", ("Apply prediction", "Discard prediction"))
             pa.on_click(dash.safe(self.on_prediction_bar))
             self.shadow_md = gui.add_markdown(MODEL_NOTE)
         self.plots = []
@@ -182,7 +183,7 @@ class PlotsPanel:
 
     def on_prediction_bar(self, ev):
         dash, pred = self.dash, self.prediction
-        if ev.target.value == "Discard":
+        if ev.target.value == "Discard prediction":
             self.prediction = None
             self.shadow_md.content = MODEL_NOTE
             self.push(force=True)

@@ -1,0 +1,194 @@
+"""Tuning with evidence in a real browser: pin a run and see it beside the current one after a gain change;
+a shadow run's prediction overlaid before it is applied, and the applied run passing through it.
+
+Debian's chromium driven by Playwright, a real `snakevhc serve` with its loop process, real Zenoh.
+The charts are read through viser's uPlot testpoints; the loop through the same Zenoh keys any observer uses."""
+import math
+import os
+import re
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
+playwright = pytest.importorskip("playwright.sync_api")
+
+from snakevhc.app.link import wire  # noqa: E402
+from snakevhc.app.link.params import request  # noqa: E402
+from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
+
+VIEW = (1100, 760)
+
+
+class Probe:
+    """A test-side Zenoh observer of robot 'sim': latest state, the history rows, params."""
+
+    def __init__(self, endpoint):
+        self.session = open_session("peer", listen=[], connect=[endpoint])
+        self.keys = wire.keys("sim")
+        self.state, self.rows = None, []
+        self.lock = threading.Lock()
+        self.subs = [self.session.declare_subscriber(self.keys.state, self._on_state),
+                     self.session.declare_subscriber(self.keys.history, self._on_history)]
+
+    def _on_state(self, sample):
+        msg = wire.decode_state(sample.payload.to_bytes())
+        with self.lock:
+            self.state = msg
+
+    def _on_history(self, sample):
+        *_, rows = wire.decode_history(sample.payload.to_bytes())
+        with self.lock:
+            self.rows.extend(rows.tolist())
+
+    def params(self):
+        r = request(self.session, self.keys.params, {}, 3.0)
+        assert r["ok"], r
+        return r["scenario"]
+
+    def wait(self, cond, timeout, what):
+        t_end = time.time() + timeout
+        while time.time() < t_end:
+            if self.state is not None and cond():
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def served():
+    srv = Served(scale=20)
+    probe = None
+    try:
+        srv.__enter__()
+        probe = Probe(srv.endpoint)
+        probe.wait(lambda: True, 60, "the first state")
+        yield srv, probe
+    finally:
+        if probe is not None:
+            probe.session.close()
+        srv.stop()
+
+
+@pytest.fixture(scope="module")
+def page(served):
+    with playwright.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
+            pg.goto(served[0].url)
+            pg.get_by_text("linked").first.wait_for(timeout=60_000)
+            yield pg
+        finally:
+            browser.close()
+
+
+def _field(pg, label):
+    return pg.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//input][1]//input").first
+
+
+def _fill(pg, label, value, enter=True):
+    box = _field(pg, label)
+    box.click()
+    box.fill(str(value))
+    if enter:
+        box.press("Enter")
+    return box
+
+
+def _select(page, label, option):
+    page.get_by_label(label).click()
+    page.get_by_role("option", name=option).click()
+
+
+def _first_chart(pg):
+    """The h(p) chart: [series labels, [finite samples per data column], x] (viser's uPlot testpoints)."""
+    return pg.evaluate("""() => { const us = Object.values((window.__viserTestpoints || {}).uplots || {});
+        const u = us.find(c => (c.chart.series[1] || {}).label === 'h'); if (!u) return null;
+        const d = u.chart.data;
+        const finite = c => Array.from(c).filter(v => v != null && isFinite(v)).length;
+        return [u.chart.series.map(s => s.label), d.map(finite),
+                Array.from(d[0]), Array.from(d[d.length - 1])]; }""")
+
+
+def _wait_chart(pg, cond, what, timeout=60.0):
+    t_end = time.time() + timeout
+    last = None
+    while time.time() < t_end:
+        last = _first_chart(pg)
+        if last is not None and cond(last):
+            return last
+        pg.wait_for_timeout(300)
+    raise AssertionError(f"timed out waiting for {what}: {last and last[:2]}")
+
+
+def test_a_pinned_run_and_the_current_one_after_a_gain_change_are_two_traces(served, page):
+    _, probe = served
+    page.get_by_role("tab", name="Plots").click()
+    _wait_chart(page, lambda c: c[1][1] > 10, "the current trace")
+    page.get_by_role("button", name="Pin as reference").click()
+    c = _wait_chart(page, lambda c: c[0] == ["t [s]", "h", "h (ref 1)"] and c[1][2] > 10, "the reference trace")
+    assert c[1][1] > 10  # both traces drawn
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "K_tran [1/s]", 1.0)
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.0, 15, "K_tran = 1.0 in params")
+    t_pin = probe.state.t
+    page.get_by_role("tab", name="Sim").click()  # a fresh run with the new gain, compared at the same robot time
+    page.get_by_role("button", name="Reset").click()
+    probe.wait(lambda: probe.state.t < t_pin, 20, "the new run")
+    page.get_by_role("tab", name="Plots").click()
+    page.get_by_text(re.compile(r"K_tran 0\.6 → 1")).first.wait_for(timeout=20_000)  # named by what differs
+    _select(page, "Window", "whole run")
+    c = _wait_chart(page, lambda c: len(c[0]) == 3 and c[1][1] > 10 and c[1][2] > 10, "two traces after the change")
+    both = [i for i, x in enumerate(c[2]) if x > 1.0]
+    assert both  # the two runs overlap in robot time: the overlay is drawn where both have samples
+    # P1-P4 side by side: a column for the current run and one for the reference (deltas where both are known)
+    page.locator("th", has_text="current").first.wait_for(timeout=20_000)
+    page.locator("th", has_text="K_tran 0.6 → 1").first.wait_for(timeout=20_000)
+    page.get_by_role("button", name="Unpin").click()
+    _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "one trace after unpinning")
+    _select(page, "Window", "last 20 s")
+
+
+def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_it(served, page):
+    _, probe = served
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Pause").click()
+    probe.wait(lambda: probe.state.flags & wire.PAUSED, 15, "the loop paused")
+    page.get_by_role("tab", name="Plots").click()
+    _fill(page, "Proposed change", "K_tran = 1.5", enter=False)
+    _fill(page, "Horizon [s robot time]", 5)
+    page.get_by_role("button", name="Predict").click()
+    c = _wait_chart(page, lambda c: c[0][-1] == "h (pred)" and c[1][-1] > 50, "the prediction overlay", 90)
+    page.get_by_text(re.compile("model prediction")).first.wait_for(timeout=5_000)  # the page says what it is
+    assert probe.params().get("gains", {}).get("K_tran") == 1.0  # predicted, not applied
+    assert max(c[2]) > 4.0  # the axis reaches ahead of now, over the horizon
+    # the prediction's rows, read back from the page: robot t and h of the overlay series
+    pred = page.evaluate("""() => { const u = Object.values(window.__viserTestpoints.uplots)
+        .find(c => (c.chart.series[1] || {}).label === 'h'); const d = u.chart.data; const out = [];
+        for (let i = 0; i < d[0].length; i++) if (d[2][i] != null && isFinite(d[2][i])) out.push([d[0][i], d[2][i]]);
+        return out; }""")
+    t_pause = probe.state.t
+    with probe.lock:
+        probe.rows.clear()
+    page.get_by_role("button", name="Apply prediction").click()
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.5, 15, "K_tran = 1.5 applied")
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Step 0.1 s").click()
+    probe.wait(lambda: probe.state.t > t_pause + 0.09, 30, "one step of 0.1 s")
+    probe.wait(lambda: len(probe.rows) >= 5, 10, "history rows of the step")
+    live = {round(r[0], 6): r[1 + wire.TELEMETRY_FIELDS.index("h_true")] for r in probe.rows}
+    # the chart's x is t - t_now (window mode): the predicted samples inside the stepped 0.1 s
+    first = [(round(t_pause + x, 6), h) for x, h in pred if 0 < x <= 0.1]
+    matched = [(t, h) for t, h in first if t in live]
+    assert matched, (first[:5], sorted(live)[:5])
+    for t, h in matched:  # what applying gave is what was predicted
+        assert math.isclose(live[t], h, rel_tol=1e-9, abs_tol=1e-12), (t, live[t], h)
+    page.get_by_role("tab", name="Plots").click()
+    page.get_by_role("button", name="Discard prediction").click()
+    _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "the prediction discarded")
+    assert np.isfinite(t_pause)
