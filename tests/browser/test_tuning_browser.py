@@ -162,7 +162,7 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
     page.get_by_role("tab", name="Plots").click()
     _fill(page, "Proposed change", "K_tran = 1.5", enter=False)
     _fill(page, "Horizon [s robot time]", 5)
-    page.get_by_role("button", name="Predict").click()
+    page.get_by_role("button", name="Predict", exact=True).click()
     c = _wait_chart(page, lambda c: c[0][-1] == "h (pred)" and c[1][-1] > 50, "the prediction overlay", 90)
     page.get_by_text(re.compile("model prediction")).first.wait_for(timeout=5_000)  # the page says what it is
     assert probe.params().get("gains", {}).get("K_tran") == 1.0  # predicted, not applied
@@ -174,8 +174,9 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
         return out; }""")
     t_pause = probe.state.t
     with probe.lock:
+        t_row = probe.rows[-1][0]  # the newest history row: the page's "now" on the window axis (paused)
         probe.rows.clear()
-    page.get_by_role("button", name="Apply prediction").click()
+    page.get_by_role("button", name="Apply prediction", exact=True).click()
     probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.5, 15, "K_tran = 1.5 applied")
     page.get_by_role("tab", name="Sim").click()
     page.get_by_role("button", name="Step 0.1 s").click()
@@ -183,12 +184,12 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
     probe.wait(lambda: len(probe.rows) >= 5, 10, "history rows of the step")
     live = {round(r[0], 6): r[1 + wire.TELEMETRY_FIELDS.index("h_true")] for r in probe.rows}
     # the chart's x is t - t_now (window mode): the predicted samples inside the stepped 0.1 s
-    first = [(round(t_pause + x, 6), h) for x, h in pred if 0 < x <= 0.1]
+    first = [(round(t_row + x, 6), h) for x, h in pred if 0 < x <= 0.1]
     matched = [(t, h) for t, h in first if t in live]
     assert matched, (first[:5], sorted(live)[:5])
     for t, h in matched:  # what applying gave is what was predicted
         assert math.isclose(live[t], h, rel_tol=1e-9, abs_tol=1e-12), (t, live[t], h)
     page.get_by_role("tab", name="Plots").click()
-    page.get_by_role("button", name="Discard prediction").click()
+    page.get_by_role("button", name="Discard prediction", exact=True).click()
     _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "the prediction discarded")
     assert np.isfinite(t_pause)
