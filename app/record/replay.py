@@ -4,7 +4,10 @@
 snakevhc/<robot>/ with the wire protocol (schema 1), paced by the recording's time at
 ``speed`` times real time, declares the plant's liveliness token, answers ``params`` get
 with the recorded scenario (set is refused: a recording cannot change), and obeys the
-``pause`` / ``resume`` events. A reset in the recording starts a new epoch, as a real robot
+``pause`` / ``resume`` (with an optional ``speed``) and ``seek`` (``t``: recording time [s]) events;
+its params reply carries ``replay`` (file, duration, the marks of its events and parameter changes)
+and it publishes a ``status`` with the recording time it is at, for a page's timeline. A reset in
+the recording starts a new epoch, as a real robot
 does. States are sent at most at ``publish_hz`` (the latest one), telemetry every
 ``telemetry_every`` periods (simulated recordings) or as recorded (bus recordings).
 Reading the MCAP file in Python limits full-rate replays to roughly 10x real time.
@@ -52,11 +55,15 @@ class ReplayNode:
             else None
         self.raw = tomllib.loads(first["toml"]) if first else {}
         self.paused = threading.Event()
+        self._seek = None            # recording time [s] asked by a seek event (handled by run())
+        self.t_rec = 0.0             # recording time of the newest message sent [s]
+        self.info = replay_info(self.path, self.rec)
         self.stop = threading.Event()
         self.sent = {"state": 0, "telemetry": 0}
         self.epoch = random.SystemRandom().randrange(1, 2**32)
         self.pub_state = session.declare_publisher(self.keys.state)
         self.pub_tele = session.declare_publisher(self.keys.telemetry)
+        self.pub_status = session.declare_publisher(self.keys.status)
         self.sub_ev = session.declare_subscriber(self.keys.events, self._on_event)
         self.queryable = session.declare_queryable(self.keys.params, self._on_query)
         self.token = session.liveliness().declare_token(self.keys.alive_plant)
@@ -74,7 +81,15 @@ class ReplayNode:
         if ev["event"] == "pause":
             self.paused.set()
         elif ev["event"] == "resume":
+            sp = ev.get("speed")
+            if isinstance(sp, (int, float)) and not isinstance(sp, bool) and 0 < sp <= 1000:
+                self.speed = float(sp)
+                self._seek = self.t_rec  # re-anchor the pacing at the new speed
             self.paused.clear()
+        elif ev["event"] == "seek":
+            t = ev.get("t")
+            if isinstance(t, (int, float)) and not isinstance(t, bool) and t == t:
+                self._seek = min(max(float(t), 0.0), self.info["duration_s"])
 
     def _on_query(self, query):
         try:
@@ -83,33 +98,58 @@ class ReplayNode:
             if isinstance(req, dict) and "set" in req:
                 reply = {"v": 1, "ok": False, "error": "a replayed recording cannot change its parameters"}
             else:
-                reply = {"v": 1, "ok": True, "scenario": self.raw}
+                reply = {"v": 1, "ok": True, "scenario": self.raw, "replay": self.info}
             query.reply(query.key_expr, json.dumps(reply).encode())
         except Exception:  # noqa: BLE001 - a bad query never stops the replay
             pass
 
     def run(self) -> dict:
-        """Replay to the end (or until ``stop``); the counts of messages sent."""
+        """Replay to the end (or until ``stop``); the counts of messages sent. A seek restarts the reading
+        at the asked recording time (a new epoch: the page starts a new run there)."""
+        start = 0.0
+        while not self.stop.is_set():
+            done = self._play_from(start)
+            if done or self._seek is None:
+                break
+            start, self._seek = self._seek, None
+            self.epoch = random.SystemRandom().randrange(1, 2**32)
+        return dict(self.sent)
+
+    def _play_from(self, t_start: float) -> bool:
+        """Send the messages from recording time t_start; True at the end, False when a seek interrupts."""
         prefix = schema.topic(self.rec.robot, "")
         topics = [prefix + n for n in ("state", "telemetry", "events", "scenario")]
         sim = self.rec.kind == schema.KIND_SIMULATION
+        ns_first = self.info["t0_ns"]
+        start_ns = ns_first + int(round(t_start * 1e9))
         ns0 = None
         wall0 = time.perf_counter()
         paused_at = None
-        last_state_wall = -1e9
+        last_state_wall = last_status = -1e9
         pending_state = None
         estop = False
         with open(self.path, "rb") as f:
-            for _sch, ch, msg in make_reader(f).iter_messages(topics=topics, log_time_order=True):
+            for _sch, ch, msg in make_reader(f).iter_messages(topics=topics, start_time=start_ns,
+                                                              log_time_order=True):
                 if self.stop.is_set():
                     break
+                if self._seek is not None:
+                    return False
                 name = ch.topic[len(prefix):]
                 m = json.loads(msg.data)
                 if ns0 is None:
                     ns0 = msg.log_time
-                while self.paused.is_set() and not self.stop.is_set():  # the recording's clock stops
+                while self.paused.is_set() and not self.stop.is_set() and self._seek is None:  # the clock stops
                     paused_at = paused_at or time.perf_counter()
+                    if pending_state is not None:
+                        self._send_state(*pending_state)
+                        pending_state = None
+                    if time.perf_counter() - last_status > 0.5:
+                        self._status()
+                        last_status = time.perf_counter()
                     time.sleep(0.02)
+                if self._seek is not None:
+                    return False
                 if paused_at is not None:
                     wall0 += time.perf_counter() - paused_at
                     paused_at = None
@@ -120,6 +160,10 @@ class ReplayNode:
                         self._send_state(*pending_state)
                         pending_state, last_state_wall = None, now
                     time.sleep(target - now)
+                self.t_rec = (msg.log_time - ns_first) * 1e-9
+                if time.perf_counter() - last_status > 0.5:
+                    self._status()
+                    last_status = time.perf_counter()
                 if name == "scenario":
                     self.raw = tomllib.loads(m["toml"])
                     if m.get("seq", 0) > 0:
@@ -146,7 +190,16 @@ class ReplayNode:
                     self.sent["telemetry"] += 1
         if pending_state is not None:
             self._send_state(*pending_state)
-        return dict(self.sent)
+        self._status()
+        return self._seek is None
+
+    def _status(self):
+        """The replay's own status: where it is in the recording (a page's timeline follows it)."""
+        flags = wire.PAUSED if self.paused.is_set() else 0
+        self.pub_status.put(wire.encode_status(self.robot, dict(
+            mode="replay", t_rec=self.t_rec, speed=self.speed, paused=self.paused.is_set(), epoch=self.epoch,
+            flags=wire.flag_names(flags), flag_bits=flags, file=self.info["file"],
+            duration_s=self.info["duration_s"])))
 
     def _send_state(self, seq, t, m, flags):
         y, has = state_y(m)
@@ -160,11 +213,51 @@ class ReplayNode:
 
     def close(self):
         self.stop.set()
-        for h in (self.pub_state, self.pub_tele, self.sub_ev, self.queryable, self.token):
+        for h in (self.pub_state, self.pub_tele, self.pub_status, self.sub_ev, self.queryable, self.token):
             try:
                 h.undeclare()
             except Exception:  # noqa: BLE001
                 pass
 
 
-__all__ = ["ReplayNode", "state_y"]
+def replay_info(path, rec) -> dict:
+    """The recording as a timeline needs it: file name, first log time, duration [s] and the marks
+    ([t_rec, kind, label]) of its events and parameter changes, labelled by what changed."""
+    import os
+
+    from snakevhc.app.record.timeline import change_label
+    from snakevhc.app.scenario import ScenarioError, from_dict
+    prefix = schema.topic(rec.robot, "")
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        stats = reader.get_summary().statistics if reader.get_summary() is not None else None
+    t0 = stats.message_start_time if stats is not None else 0
+    t1 = stats.message_end_time if stats is not None else 0
+    if rec.kind == schema.KIND_SIMULATION:
+        t0 = 0  # simulated recordings log the robot's period time from 0
+    marks, sc = [], None
+    with open(path, "rb") as f:
+        for _s, ch, msg in make_reader(f).iter_messages(topics=[prefix + n for n in ("events", "params", "scenario")],
+                                                         log_time_order=True):
+            m = json.loads(msg.data)
+            name, t = ch.topic[len(prefix):], (msg.log_time - t0) * 1e-9
+            if name == "scenario":
+                try:
+                    sc = from_dict(tomllib.loads(m["toml"]))
+                except (ScenarioError, tomllib.TOMLDecodeError, KeyError):
+                    sc = None
+            elif name == "params":
+                ch_ = m.get("set") or {}
+                marks.append([t, "params", change_label(sc, ch_)])
+                if sc is not None:
+                    try:
+                        sc = sc.with_overrides(ch_)
+                    except ScenarioError:
+                        pass
+            else:
+                marks.append([t, m.get("event", "?"), m.get("event", "?")])
+    return {"file": os.path.basename(str(path)), "t0_ns": int(t0), "duration_s": max(0.0, (t1 - t0) * 1e-9),
+            "marks": marks[:500]}
+
+
+__all__ = ["ReplayNode", "state_y", "replay_info"]
