@@ -43,6 +43,7 @@ class Observer:
         self.alive = {"plant": False, "controller": False}
         self._tokens = {}          # who -> its live token keys
         self.scenario = None       # last scenario read from params
+        self.replay = None         # a replayed recording's timeline (file, duration_s, marks) from params
         self.status = None         # the robot's own status (JSON dict) when it publishes one
         self.status_wall = 0.0
         self.n_history = 0         # history messages received
@@ -170,6 +171,7 @@ class Observer:
         r = request(self.session, self.keys.params, {}, timeout)
         if r.get("ok"):
             self._cache(r)
+            self.replay = r.get("replay") if isinstance(r.get("replay"), dict) else None
         return r
 
     def set_params(self, changes: dict, dry_run=False, timeout=3.0) -> dict:

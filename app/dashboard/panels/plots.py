@@ -76,6 +76,8 @@ class PlotsPanel:
             pa = gui.add_button_group("Prediction", ("Apply prediction", "Discard prediction"))
             pa.on_click(dash.safe(self.on_prediction_bar))
             self.shadow_md = gui.add_markdown(MODEL_NOTE)
+        from snakevhc.app.dashboard.panels.replay import ReplayPanel
+        self.replay = ReplayPanel(dash)
         self.plots = []
         self.range = (-20.0, 0.0)
         self._drawn = None
@@ -199,7 +201,7 @@ class PlotsPanel:
         dash.changes.refresh()
 
     # ---- drawing
-    def _series(self, series, overlays):
+    def _series(self, series, overlays, marks=False):
         out = [viser.uplot.Series(label="t [s]")]
         out += [viser.uplot.Series(label=lab, stroke=col, width=1.5) for _, lab, col in series]
         for i, o in enumerate(overlays):
@@ -211,15 +213,20 @@ class PlotsPanel:
                 else:
                     out.append(viser.uplot.Series(label=f"{lab} ({tag})", stroke=col, width=1.0, alpha=0.55,
                                                   dash=PIN_DASH[i % len(PIN_DASH)]))
+        if marks:  # the replayed recording's events and parameter changes, as points on the first trace
+            out.append(viser.uplot.Series(label="marks", stroke="#000000", fill="#000000", width=0.0,
+                                          points={"show": True, "size": 9.0}))
         return tuple(out)
 
     def push(self, force=False):
         """Send the window's rows (and the overlays') if they changed since the last push."""
         obs = self.dash.obs
         win = WINDOWS.get(self.window.value, 20.0)
+        self.replay.refresh()
         overlays = self.overlays()
-        okey = tuple(id(o) for o in overlays)
-        key = (obs.version, win, okey)
+        mark_t = self.replay.mark_times()
+        okey = tuple(id(o) for o in overlays) + (("marks",) if mark_t else ())
+        key = (obs.version, win, okey, tuple(round(t, 1) for t in mark_t))
         if key == self._drawn and not force:
             return False
         self._drawn = key
@@ -240,13 +247,19 @@ class PlotsPanel:
         with self.dash.server.atomic():
             for h, series, unit in self.plots:
                 fields = [f for f, _, _ in series]
-                xs, ys = compare.chart(x, [H[:, COL[f]] for f in fields],
-                                       [(xo, [ro[:, COL[f]] for f in fields]) for xo, ro in ov], rng[0], rng[1], BINS)
+                extra = [(xo, [ro[:, COL[f]] for f in fields]) for xo, ro in ov]
+                if mark_t:
+                    xm = np.array(mark_t) - (t_now if math.isfinite(win) else 0.0)
+                    xm = xm[(xm >= rng[0]) & (xm <= rng[1])]
+                    y0 = H[:, COL[fields[0]]]
+                    ym = np.interp(xm, x, y0) if len(x) else np.full(len(xm), np.nan)
+                    extra.append((xm, [ym]))
+                xs, ys = compare.chart(x, [H[:, COL[f]] for f in fields], extra, rng[0], rng[1], BINS)
                 if new_range:
                     h.scales = _scales(*rng)
                     h.axes = _axes(xlabel, unit)
                 if new_series:
-                    h.series = self._series(series, overlays)
+                    h.series = self._series(series, overlays, marks=bool(mark_t))
                 h.data = (np.ascontiguousarray(xs, np.float64),) + tuple(np.ascontiguousarray(y) for y in ys)
         tele = obs.tele
         if tele is not None or overlays:
