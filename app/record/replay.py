@@ -4,7 +4,7 @@
 snakevhc/<robot>/ with the wire protocol (schema 1), paced by the recording's time at
 ``speed`` times real time, declares the plant's liveliness token, answers ``params`` get
 with the recorded scenario (set is refused: a recording cannot change), and obeys the
-``pause`` / ``resume`` (with an optional ``speed``) and ``seek`` (``t``: recording time [s]) events;
+``pause`` / ``resume`` events, with an optional ``speed`` and ``t`` (go to that recording time [s]);
 its params reply carries ``replay`` (file, duration, the marks of its events and parameter changes)
 and it publishes a ``status`` with the recording time it is at, for a page's timeline. A reset in
 the recording starts a new epoch, as a real robot
@@ -78,18 +78,18 @@ class ReplayNode:
             ev = wire.decode_event(sample.payload.to_bytes())
         except wire.WireError:
             return
+        t = ev.get("t")  # pause / resume with t: go to that recording time [s] (a seek), paused or playing
+        if isinstance(t, (int, float)) and not isinstance(t, bool) and t == t and ev["event"] in ("pause", "resume"):
+            self._seek = min(max(float(t), 0.0), self.info["duration_s"])
         if ev["event"] == "pause":
             self.paused.set()
         elif ev["event"] == "resume":
             sp = ev.get("speed")
             if isinstance(sp, (int, float)) and not isinstance(sp, bool) and 0 < sp <= 1000:
                 self.speed = float(sp)
-                self._seek = self.t_rec  # re-anchor the pacing at the new speed
+                if self._seek is None:
+                    self._seek = self.t_rec  # re-anchor the pacing at the new speed
             self.paused.clear()
-        elif ev["event"] == "seek":
-            t = ev.get("t")
-            if isinstance(t, (int, float)) and not isinstance(t, bool) and t == t:
-                self._seek = min(max(float(t), 0.0), self.info["duration_s"])
 
     def _on_query(self, query):
         try:
@@ -128,6 +128,7 @@ class ReplayNode:
         last_state_wall = last_status = -1e9
         pending_state = None
         estop = False
+        shown, sent0 = False, self.sent["state"]  # paused: still show the first state from t_start
         with open(self.path, "rb") as f:
             for _sch, ch, msg in make_reader(f).iter_messages(topics=topics, start_time=start_ns,
                                                               log_time_order=True):
@@ -139,7 +140,9 @@ class ReplayNode:
                 m = json.loads(msg.data)
                 if ns0 is None:
                     ns0 = msg.log_time
-                while self.paused.is_set() and not self.stop.is_set() and self._seek is None:  # the clock stops
+                self.t_rec = (msg.log_time - ns_first) * 1e-9
+                shown = shown or pending_state is not None or self.sent["state"] > sent0
+                while shown and self.paused.is_set() and not self.stop.is_set() and self._seek is None:  # clock stops
                     paused_at = paused_at or time.perf_counter()
                     if pending_state is not None:
                         self._send_state(*pending_state)
@@ -160,7 +163,6 @@ class ReplayNode:
                         self._send_state(*pending_state)
                         pending_state, last_state_wall = None, now
                     time.sleep(target - now)
-                self.t_rec = (msg.log_time - ns_first) * 1e-9
                 if time.perf_counter() - last_status > 0.5:
                     self._status()
                     last_status = time.perf_counter()

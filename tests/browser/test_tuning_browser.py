@@ -193,3 +193,57 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
     page.get_by_role("button", name="Discard prediction", exact=True).click()
     _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "the prediction discarded")
     assert np.isfinite(t_pause)
+
+
+def _recording(path):
+    """A 30 s simulated recording with a K_tran change at 15 s (robot time)."""
+    from snakevhc.app.record.session import RECORD_FIELDS, Action, Session
+    from snakevhc.app.record.writer import McapRecorder
+    from snakevhc.app.scenario import load_scenario
+    sc = load_scenario("paper-circle", ["duration=30"])
+    ses = Session(sc, recorder=McapRecorder(path, robot="sim", record_fields=RECORD_FIELDS))
+    try:
+        ses.run(30_000, script=[Action(15_000, "params", values={"gains.K_tran": 1.0})])
+    finally:
+        ses.close()
+
+
+def test_a_replayed_recording_scrubs_to_its_marked_gain_change(tmp_path):
+    import subprocess
+    import sys
+
+    from snakevhc.app.cli.supervisor import free_port
+    path = tmp_path / "tuning.mcap"
+    _recording(path)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    rep = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli", "replay", str(path), "--speed", "2",
+                            "--paused", "--listen", ep, "--quiet"], start_new_session=True)
+    probe = None
+    try:
+        with Served("--no-sim", "--connect", ep, scale=1) as srv, playwright.sync_playwright() as pw:
+            probe = Probe(ep)
+            status = {}
+            probe.subs.append(probe.session.declare_subscriber(
+                probe.keys.status, lambda s: status.update(wire.decode_status(s.payload.to_bytes()))))
+            probe.wait(lambda: status.get("mode") == "replay", 60, f"the replay's status ({status})")
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
+                pg.goto(srv.url)
+                pg.get_by_role("tab", name="Plots").click()
+                pg.get_by_text(re.compile(r"Replaying \*?\*?tuning\.mcap|Replaying tuning\.mcap")).first.wait_for(
+                    timeout=60_000)
+                _select(pg, "Go to mark", "1. t = 15.00 s · K_tran 0.6 → 1")
+                pg.get_by_role("button", name="Go to this mark").click()
+                # the replay jumped to just before the change, and the mark is drawn on the plots
+                probe.wait(lambda: 13.5 <= (status.get("t_rec") or 0) <= 14.5, 30, "the replay at the mark")
+                pg.get_by_role("button", name="Play", exact=True).last.click()  # the timeline's play, at 2x
+                probe.wait(lambda: (status.get("t_rec") or 0) > 15.5, 30, "the replay past the mark")
+                _wait_chart(pg, lambda c: c[0][-1] == "marks" and c[1][-1] >= 1, "the mark on the h(p) chart")
+            finally:
+                browser.close()
+    finally:
+        if probe is not None:
+            probe.session.close()
+        rep.terminate()
+        rep.wait(10)

@@ -1,6 +1,6 @@
 """The replay timeline on the Plots tab: shown when the robot is a replayed recording (``snakevhc replay``).
 
-A slider over the recording's time (it follows the replay's status; moving it sends a ``seek``),
+A slider over the recording's time (it follows the replay's status; moving it sends ``pause``/``resume`` with ``t``),
 play/pause at a speed (``resume`` with ``speed``, ``pause``), and the recording's events and
 parameter changes as marks: a list to jump to (a little before the mark) and points on the plots.
 """
@@ -65,7 +65,12 @@ class ReplayPanel:
         return [t + off for t, _k, _l in self.info["marks"]]
 
     def seek(self, t):
-        self.dash.obs.event("seek", t=float(t))
+        """Go to recording time t, staying paused or playing as the replay is."""
+        st = self.dash.obs.status or {}
+        if st.get("paused"):
+            self.dash.obs.event("pause", t=float(t))
+        else:
+            self.dash.obs.event("resume", t=float(t), speed=SPEEDS[self.speed.value])
 
     def on_slider(self, ev):
         if ev.client is not None:
