@@ -57,6 +57,7 @@ class ReplayNode:
         self.paused = threading.Event()
         self._seek = None            # recording time [s] asked by a seek event (handled by run())
         self.t_rec = 0.0             # recording time of the newest message sent [s]
+        self._last_state = None
         self.info = replay_info(self.path, self.rec)
         self.stop = threading.Event()
         self.sent = {"state": 0, "telemetry": 0}
@@ -147,8 +148,10 @@ class ReplayNode:
                     if pending_state is not None:
                         self._send_state(*pending_state)
                         pending_state = None
-                    if time.perf_counter() - last_status > 0.5:
+                    if time.perf_counter() - last_status > 0.5:  # a paused robot still says where it is
                         self._status()
+                        if self._last_state is not None:
+                            self._send_state(*self._last_state)
                         last_status = time.perf_counter()
                     time.sleep(0.02)
                 if self._seek is not None:
@@ -204,6 +207,7 @@ class ReplayNode:
             duration_s=self.info["duration_s"])))
 
     def _send_state(self, seq, t, m, flags):
+        self._last_state = (seq, t, m, flags)
         y, has = state_y(m)
         N = len(m["phi"]) + 1
         try:
