@@ -75,16 +75,21 @@ def served():
 
 
 @pytest.fixture(scope="module")
-def page(served):
-    with playwright.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
-            pg.goto(served[0].url)
-            pg.get_by_text("linked").first.wait_for(timeout=60_000)
-            yield pg
-        finally:
-            browser.close()
+def pw():
+    with playwright.sync_playwright() as p:  # one per module: the sync API does not nest
+        yield p
+
+
+@pytest.fixture(scope="module")
+def page(served, pw):
+    browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    try:
+        pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
+        pg.goto(served[0].url)
+        pg.get_by_text("linked").first.wait_for(timeout=60_000)
+        yield pg
+    finally:
+        browser.close()
 
 
 def _field(pg, label):
@@ -208,7 +213,7 @@ def _recording(path):
         ses.close()
 
 
-def test_a_replayed_recording_scrubs_to_its_marked_gain_change(tmp_path):
+def test_a_replayed_recording_scrubs_to_its_marked_gain_change(tmp_path, pw):
     import subprocess
     import sys
 
@@ -220,7 +225,7 @@ def test_a_replayed_recording_scrubs_to_its_marked_gain_change(tmp_path):
                             "--paused", "--listen", ep, "--quiet"], start_new_session=True)
     probe = None
     try:
-        with Served("--no-sim", "--connect", ep, scale=1) as srv, playwright.sync_playwright() as pw:
+        with Served("--no-sim", "--connect", ep, scale=1) as srv:
             probe = Probe(ep)
             status = {}
             probe.subs.append(probe.session.declare_subscriber(
