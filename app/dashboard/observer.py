@@ -16,6 +16,7 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
+from snakevhc.app.record.shadow import shadow_key
 from snakevhc.app.runtime.fields import HISTORY_FIELDS
 from snakevhc.app.scenario import ScenarioError, from_dict
 from snakevhc.sim.sensors import reconstruct_np
@@ -43,6 +44,7 @@ class Observer:
         self.alive = {"plant": False, "controller": False}
         self._tokens = {}          # who -> its live token keys
         self.scenario = None       # last scenario read from params
+        self.replay = None         # a replayed recording's timeline (file, duration_s, marks) from params
         self.status = None         # the robot's own status (JSON dict) when it publishes one
         self.status_wall = 0.0
         self.n_history = 0         # history messages received
@@ -170,6 +172,7 @@ class Observer:
         r = request(self.session, self.keys.params, {}, timeout)
         if r.get("ok"):
             self._cache(r)
+            self.replay = r.get("replay") if isinstance(r.get("replay"), dict) else None
         return r
 
     def set_params(self, changes: dict, dry_run=False, timeout=3.0) -> dict:
@@ -177,6 +180,11 @@ class Observer:
         if r.get("ok") and not dry_run:
             self._cache(r)
         return r
+
+    def shadow(self, changes: dict, horizon_s: float, timeout: float = 30.0) -> dict:
+        """Ask the loop to run ``changes`` ahead from its live state (a fork of its simulation); the
+        reply has no ``ok`` True when nothing serves the key (a real robot, a remote node)."""
+        return request(self.session, shadow_key(self.keys.robot), {"set": changes, "horizon_s": horizon_s}, timeout)
 
     def _cache(self, reply):
         try:
