@@ -138,8 +138,10 @@ def _charts(pg):
 
 def _check_charts(pg, what):
     """Every chart's x range is the window [-20, 0] s and its data fill that window."""
+    # the run may be younger than the window right after a (cold) start: wait until the data span it
     pg.wait_for_function("""() => { const u = Object.values((window.__viserTestpoints || {}).uplots || {});
-        return u.length === 6 && u.every(c => c.chart.data[0].length > 10); }""", timeout=60_000)
+        return u.length === 6 && u.every(c => c.chart.data[0].length > 10 && c.chart.data[0][0] < -15); }""",
+                         timeout=90_000)
     for x_min, x_max, n, first, last in _charts(pg):
         assert (x_min, x_max) == (-20, 0), (what, x_min, x_max)
         assert -20.0 <= first < -15.0 and -0.5 < last <= 0.0, (what, first, last, n)

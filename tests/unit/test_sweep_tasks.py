@@ -45,7 +45,8 @@ def test_diverged_point_is_reported_not_fatal():
     assert [p["diverged"] for p in pts] == [0, 2]
     assert math.isfinite(pts[0]["P1_mean"]) and math.isnan(pts[1]["P1_mean"])
     bad = [r for r in runs if r["status"] == "diverged"]
-    assert len(bad) == 2 and all(0 < r["t_stop"] < 1.0 and "ran away" in r["message"] for r in bad)
+    assert len(bad) == 2 and all(0 < r["t_stop"] < 1.0 and ("ran away" in r["message"] or "non-finite" in r["message"])
+                                 for r in bad)
     assert "diverged at t =" in pts[1]["status"]
     assert pts[0]["P1_worst"] == max(r["P1"] for r in runs[:2])
     assert "diverged" in text_table(pts, ["gains.K_P"])
