@@ -21,6 +21,6 @@ def test_example_runs(script, args, expect):
 
 def test_every_example_is_tested_and_documented():
     scripts = sorted(p.name for p in EXAMPLES.glob("[0-9][0-9]_*.py"))
-    assert scripts == ["01_run_scenario.py", "02_path_from_points.py"]
+    assert scripts == ["01_run_scenario.py", "02_path_from_points.py", "03_attach_to_robot.py"]
     for s in scripts:
         assert (EXAMPLES / s).read_text().startswith('"""')
