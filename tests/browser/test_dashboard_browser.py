@@ -419,17 +419,19 @@ def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_pa
     rows = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     assert np.all(np.diff(rows[:, 0]) > 0)  # one row per robot time: no duplicates, one run
     assert not np.any(np.all(np.isnan(rows), axis=0))  # no always-empty column
-    raw["gains"]["K_tran"] = 0.77
+    raw.setdefault("gains", {})["K_tran"] = 0.77
     raw["path"] = {"kind": "circle", "radius": 3.0, "center": [0.0, 0.0]}
     import tomli_w
     mine = tmp_path / "mine.toml"
     mine.write_text(tomli_w.dumps(raw))
+    e0 = probe.state.epoch
     with page.expect_file_chooser(timeout=20_000) as fc:
         page.get_by_role("button", name="Load scenario (TOML)").click()
     fc.value.set_files(str(mine))
     probe.wait(lambda: probe.params()["path"].get("radius") == 3.0, 20, "the loaded scenario's path")
     assert probe.params().get("gains", {}).get("K_tran") == 0.77
-    probe.wait(lambda: probe.state.t < 5.0, 10, "the reset that loading does")
+    # loading resets the run: a new robot epoch (robot time itself runs at 20x and passes any threshold fast)
+    probe.wait(lambda: probe.state.epoch != e0, 30, "the reset that loading does")
 
 
 def _cm_speed(probe):
