@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from snakevhc.app.dashboard.numbers import format_metric
 from snakevhc.app.dashboard.plotdata import envelope
 
 METRICS = (("P1", ""), ("P2", " s"), ("P3", " N m"), ("P4", " N m"))
@@ -116,11 +117,11 @@ def metrics_markdown(current: dict, pins: list, labels: list) -> str:
     lines = [head, "|---" * (2 + len(pins)) + "|"]
     for k, unit in METRICS:
         c = current.get(k, math.nan)
-        cells = [_fmt(c, unit)]
+        cells = [format_metric(c, unit)]
         for p in pins:
             v = p.metrics.get(k, math.nan)
             d = v - c if _finite(v) and _finite(c) else math.nan
-            cells.append(_fmt(v, unit) + (f" (Δ {d:+.3g})" if _finite(d) else ""))
+            cells.append(format_metric(v, unit) + (f" (Δ {d:+.3g})" if _finite(d) else ""))
         lines.append(f"| **{k}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -159,12 +160,6 @@ def _finite(v):
     return isinstance(v, float) and math.isfinite(v)
 
 
-def _fmt(v, unit=""):
-    if not isinstance(v, float) or math.isnan(v):
-        return "–"
-    if math.isinf(v):
-        return "∞"
-    return f"{v:.4g}{unit}"
 
 
 def _short(v):

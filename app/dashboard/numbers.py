@@ -56,6 +56,15 @@ _RANGE = re.compile(r"^(?P<key>[\w.]+) must be in (?P<lb>[(\[])(?P<lo>[-+\w.]+),
                     r"got (?P<v>[-+\w.]+)$")
 
 
+def format_metric(v, unit: str = "") -> str:
+    """A shown value: 4 significant digits and its unit, "–" when unknown (NaN, not a float), "∞"."""
+    if not isinstance(v, float) or math.isnan(v):
+        return "–"
+    if math.isinf(v):
+        return "∞"
+    return f"{v:.4g}{unit}"
+
+
 def in_display_units(message: str, key: str, scale: float, unit: str) -> str:
     """A range error about key, restated in the field's display units (e.g. degrees)."""
     m = _RANGE.match(message.strip())

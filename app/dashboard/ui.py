@@ -21,7 +21,7 @@ import viser
 from snakevhc.app.dashboard import hotkeys, sweep_panel
 from snakevhc.app.dashboard.edits import EditWorkflow, analysis_of, describe
 from snakevhc.app.dashboard.fields import FieldBank
-from snakevhc.app.dashboard.numbers import NumberError, parse_number
+from snakevhc.app.dashboard.numbers import NumberError, format_metric, parse_number
 from snakevhc.app.dashboard.panels import analysis, gains, model, robot, sim
 from snakevhc.app.dashboard.panels.changes import ChangesPanel
 from snakevhc.app.dashboard.panels.files import FilesPanel
@@ -41,12 +41,6 @@ STATUS_HZ = 2.0
 SYNC_S = 3.0      # re-read params this often (changes made by other observers)
 
 
-def _fmt(v, unit=""):
-    if not isinstance(v, float) or math.isnan(v):
-        return "–"
-    if math.isinf(v):
-        return "∞"
-    return f"{v:.4g}{unit}"
 
 
 class Dashboard:
@@ -378,9 +372,9 @@ class Dashboard:
             pose = obs.pose(self.sc.robot.l, rates=True)
             if pose is not None:
                 speed = f" · |ṗ| = {1e3 * math.hypot(*pose[4]):.1f} mm/s"
-        h = f" · h = {_fmt(tele.values['h'], ' m')}" if tele else ""
-        self._set_md(self.status, f"**robot `{obs.keys.robot}`** · {link} · t = {_fmt(t, ' s')} · {mode}{h}{speed}"
-                     + f" · {self.sc.controller.upper()}")
+        h = f" · h = {format_metric(tele.values['h'], ' m')}" if tele else ""
+        self._set_md(self.status, f"**robot `{obs.keys.robot}`** · {link} · t = {format_metric(t, ' s')} · {mode}"
+                     + f"{h}{speed} · {self.sc.controller.upper()}")
         self._set_md(self.robot_md, robot.markdown(obs, st, age, tele))
         self.files.describe_source()
         self._show_divergence(st)

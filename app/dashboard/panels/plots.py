@@ -14,7 +14,7 @@ import viser
 
 from snakevhc.app.dashboard import compare
 from snakevhc.app.dashboard.edits import describe
-from snakevhc.app.dashboard.numbers import NumberError
+from snakevhc.app.dashboard.numbers import NumberError, format_metric
 from snakevhc.app.dashboard.observer import HIST_FIELDS
 from snakevhc.app.dashboard.plotdata import window
 from snakevhc.app.dashboard.specs import wire_changes
@@ -272,17 +272,11 @@ class PlotsPanel:
             else:
                 v = tele.values
                 self.dash._set_md(self.metrics_md, f"Live metrics (section IX, window from t = {ws:g} s): "
-                                  f"**P1** {_fmt(v['P1'])} · **P2** {_fmt(v['P2'], ' s')} · "
-                                  f"**P3** {_fmt(v['P3'], ' N m')} · **P4** {_fmt(v['P4'], ' N m')}")
+                                  f"**P1** {format_metric(v['P1'])} · **P2** {format_metric(v['P2'], ' s')} · "
+                                  f"**P3** {format_metric(v['P3'], ' N m')} · **P4** {format_metric(v['P4'], ' N m')}")
         if self.pins:
             self._refresh_pinned()
         self.pushes += 1
         return True
 
 
-def _fmt(v, unit=""):
-    if not isinstance(v, float) or math.isnan(v):
-        return "–"
-    if math.isinf(v):
-        return "∞"
-    return f"{v:.4g}{unit}"

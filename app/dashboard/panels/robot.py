@@ -5,17 +5,12 @@ import json
 import math
 import time
 
+from snakevhc.app.dashboard.numbers import format_metric
 from snakevhc.app.link import wire
 
 
 def build(dash):
     dash.robot_md = dash.server.gui.add_markdown("")
-
-
-def _fmt(v, unit=""):
-    if not isinstance(v, float) or math.isnan(v):
-        return "–"
-    return "∞" if math.isinf(v) else f"{v:.4g}{unit}"
 
 
 def markdown(obs, st, age, tele) -> str:
@@ -26,9 +21,9 @@ def markdown(obs, st, age, tele) -> str:
         f"- robot: `{obs.keys.robot}` (keys `snakevhc/{obs.keys.robot}/…`)",
         f"- plant alive: {'yes' if alive['plant'] else 'no'} · controller alive: "
         f"{'yes' if alive['controller'] else 'no'} (Zenoh liveliness)",
-        f"- last state {_fmt(age * 1e3, ' ms')} ago · {obs.n_state} states, {obs.n_tele} telemetry, "
+        f"- last state {format_metric(age * 1e3, ' ms')} ago · {obs.n_state} states, {obs.n_tele} telemetry, "
         f"{obs.n_history} history, {obs.bad} malformed",
-        f"- controller latency: {_fmt(lat * 1e3 if math.isfinite(lat) else lat, ' ms')}",
+        f"- controller latency: {format_metric(lat * 1e3 if math.isfinite(lat) else lat, ' ms')}",
         f"- the robot's flags: watchdog {'TRIPPED' if 'watchdog' in flags else 'ok'} · e-stop "
         f"{'LATCHED' if 'estop' in flags else 'off'} · {'PAUSED' if 'paused' in flags else 'running'} · "
         f"saturated {'yes' if 'saturated' in flags else 'no'} · {'DIVERGED' if 'diverged' in flags else 'finite'}",
@@ -38,7 +33,7 @@ def markdown(obs, st, age, tele) -> str:
     if status is not None:
         age_s = time.perf_counter() - obs.status_wall
         body = ", ".join(f"{k}: {json.dumps(v)[:80]}" for k, v in status.items())
-        lines.append(f"- robot status ({_fmt(age_s, ' s')} old): {body}")
+        lines.append(f"- robot status ({format_metric(age_s, ' s')} old): {body}")
     else:
         lines.append("- robot status: not published by this loop (flags from `state` only)")
     return "\n".join(lines)
