@@ -38,6 +38,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="times real time (default 1)")
     p.add_argument("--publish-hz", type=float, default=60.0, help="state messages per second at most (default 60)")
     p.add_argument("--paused", action="store_true", help="start paused: a resume event starts the replay")
+    p.add_argument("--exit-at-end", action="store_true",
+                   help="exit at the end of the recording (default: hold the last state, paused, for a page to "
+                        "scrub back; Ctrl-C ends it)")
     p.add_argument("--quiet", action="store_true")
     zsession.add_session_args(p, role="plant")
     p.set_defaults(func=cmd_replay)
@@ -109,7 +112,7 @@ def cmd_replay(args) -> int:
         return 2
     try:
         node = ReplayNode(s, args.file, robot=args.robot, speed=args.speed, publish_hz=args.publish_hz,
-                          quiet=args.quiet)
+                          quiet=args.quiet, exit_at_end=args.exit_at_end)
     except (RecordingError, ValueError) as exc:
         s.close()
         print(f"snakevhc: error: {exc}", file=sys.stderr)

@@ -8,7 +8,10 @@ with the recorded scenario (set is refused: a recording cannot change), and obey
 its params reply carries ``replay`` (file, duration, the marks of its events and parameter changes)
 and it publishes a ``status`` with the recording time it is at, for a page's timeline. A reset in
 the recording starts a new epoch, as a real robot
-does. States are sent at most at ``publish_hz`` (the latest one), telemetry every
+does. A seek (or the start) restores what held at the target time: the scenario with the
+parameter changes made before it, and the e-stop latch. At the end the replay holds its last
+state, paused, and still answers seeks, so a page can scrub back; ``exit_at_end`` ends ``run``
+there instead (scripts). States are sent at most at ``publish_hz`` (the latest one), telemetry every
 ``telemetry_every`` periods (simulated recordings) or as recorded (bus recordings).
 Reading the MCAP file in Python limits full-rate replays to roughly 10x real time.
 """
@@ -25,6 +28,8 @@ from mcap.reader import make_reader
 from snakevhc.app.link import wire
 from snakevhc.app.record import schema
 from snakevhc.app.record.reader import iter_messages, open_recording
+from snakevhc.app.scenario import ScenarioError
+from snakevhc.app.scenario.schema import apply_overrides
 
 
 def state_y(m: dict):
@@ -39,7 +44,7 @@ class ReplayNode:
     """See the module docstring."""
 
     def __init__(self, session, path, robot: str | None = None, speed: float = 1.0, publish_hz: float = 60.0,
-                 telemetry_every: int = 10, quiet: bool = False):
+                 telemetry_every: int = 10, quiet: bool = False, exit_at_end: bool = False):
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed!r}")
         self.rec = open_recording(path)
@@ -50,10 +55,13 @@ class ReplayNode:
         self.min_dt = 1.0 / publish_hz if publish_hz > 0 else 0.0
         self.telemetry_every = max(1, int(telemetry_every))
         self.quiet = quiet
+        self.exit_at_end = exit_at_end
+        self.at_end = False
         self.session = session
         first = next(iter_messages(self.path, "scenario", self.rec.robot), None) if "scenario" in self.rec.channels \
             else None
         self.raw = tomllib.loads(first["toml"]) if first else {}
+        self.raw0 = self.raw
         self.paused = threading.Event()
         self._seek = None            # recording time [s] asked by a seek event (handled by run())
         self.t_rec = 0.0             # recording time of the newest message sent [s]
@@ -85,11 +93,14 @@ class ReplayNode:
         if ev["event"] == "pause":
             self.paused.set()
         elif ev["event"] == "resume":
+            seek_asked = self._seek is not None
             sp = ev.get("speed")
             if isinstance(sp, (int, float)) and not isinstance(sp, bool) and 0 < sp <= 1000:
                 self.speed = float(sp)
                 if self._seek is None:
                     self._seek = self.t_rec  # re-anchor the pacing at the new speed
+            if self.at_end and not seek_asked:
+                self._seek = 0.0  # play at the end: from the start again, as a player does
             self.paused.clear()
 
     def _on_query(self, query):
@@ -109,17 +120,52 @@ class ReplayNode:
         at the asked recording time (a new epoch: the page starts a new run there)."""
         start = 0.0
         while not self.stop.is_set():
+            self.at_end = False
             done = self._play_from(start)
-            if done or self._seek is None:
+            if done and not self.exit_at_end:
+                self._hold_at_end()
+            if self._seek is None:
                 break
             start, self._seek = self._seek, None
             self.epoch = random.SystemRandom().randrange(1, 2**32)
         return dict(self.sent)
 
+    def _hold_at_end(self) -> None:
+        """At the end of the recording: paused on the last state until a seek or ``stop``."""
+        self.at_end = True
+        self.paused.set()
+        self.say("end of the recording: paused there (seek to play again)")
+        while not self.stop.is_set() and self._seek is None:
+            self._status()
+            if self._last_state is not None:
+                self._send_state(*self._last_state)
+            self.stop.wait(0.5)
+
+    def context_at(self, start_ns: int) -> tuple[dict, bool]:
+        """(scenario dict, e-stop latched) as they stood just before log time ``start_ns``."""
+        prefix = schema.topic(self.rec.robot, "")
+        raw, estop = dict(self.raw0), False
+        with open(self.path, "rb") as f:
+            for _s, ch, msg in make_reader(f).iter_messages(
+                    topics=[prefix + n for n in ("events", "params", "scenario")], end_time=start_ns,
+                    log_time_order=True):
+                if msg.log_time >= start_ns:
+                    break
+                name, m = ch.topic[len(prefix):], json.loads(msg.data)
+                if name == "scenario":
+                    raw = tomllib.loads(m["toml"])
+                elif name == "params":
+                    raw = _with_changes(raw, m.get("set") or {})
+                elif m.get("event") == "estop":
+                    estop = True
+                elif m.get("event") == "reset":
+                    estop = False
+        return raw, estop
+
     def _play_from(self, t_start: float) -> bool:
         """Send the messages from recording time t_start; True at the end, False when a seek interrupts."""
         prefix = schema.topic(self.rec.robot, "")
-        topics = [prefix + n for n in ("state", "telemetry", "events", "scenario")]
+        topics = [prefix + n for n in ("state", "telemetry", "events", "params", "scenario")]
         sim = self.rec.kind == schema.KIND_SIMULATION
         ns_first = self.info["t0_ns"]
         start_ns = ns_first + int(round(t_start * 1e9))
@@ -128,7 +174,7 @@ class ReplayNode:
         paused_at = None
         last_state_wall = last_status = -1e9
         pending_state = None
-        estop = False
+        self.raw, estop = self.context_at(start_ns) if t_start > 0 else (self.raw0, False)
         shown, sent0 = False, self.sent["state"]  # paused: still show the first state from t_start
         with open(self.path, "rb") as f:
             for _sch, ch, msg in make_reader(f).iter_messages(topics=topics, start_time=start_ns,
@@ -173,6 +219,8 @@ class ReplayNode:
                     self.raw = tomllib.loads(m["toml"])
                     if m.get("seq", 0) > 0:
                         self.epoch = random.SystemRandom().randrange(1, 2**32)  # a reset: a new run
+                elif name == "params":
+                    self.raw = _with_changes(self.raw, m.get("set") or {})
                 elif name == "events":
                     if m["event"] == "estop":
                         estop = True
@@ -203,6 +251,7 @@ class ReplayNode:
         flags = wire.PAUSED if self.paused.is_set() else 0
         self.pub_status.put(wire.encode_status(self.robot, dict(
             mode="replay", t_rec=self.t_rec, speed=self.speed, paused=self.paused.is_set(), epoch=self.epoch,
+            at_end=self.at_end,
             flags=wire.flag_names(flags), flag_bits=flags, file=self.info["file"],
             duration_s=self.info["duration_s"])))
 
@@ -226,13 +275,24 @@ class ReplayNode:
                 pass
 
 
+def _with_changes(raw: dict, changes: dict) -> dict:
+    """A copy of the scenario dict with a recorded parameter change applied (unchanged if it does not apply)."""
+    import copy
+    out = copy.deepcopy(raw)
+    try:
+        apply_overrides(out, changes)
+    except (ScenarioError, AttributeError, TypeError):
+        return raw
+    return out
+
+
 def replay_info(path, rec) -> dict:
     """The recording as a timeline needs it: file name, first log time, duration [s] and the marks
     ([t_rec, kind, label]) of its events and parameter changes, labelled by what changed."""
     import os
 
     from snakevhc.app.record.timeline import change_label
-    from snakevhc.app.scenario import ScenarioError, from_dict
+    from snakevhc.app.scenario import from_dict
     prefix = schema.topic(rec.robot, "")
     with open(path, "rb") as f:
         reader = make_reader(f)

@@ -16,7 +16,7 @@ from snakevhc.app.record.replay import state_y
 from snakevhc.app.record.session import Action, Session
 from snakevhc.app.record.writer import McapRecorder
 from snakevhc.app.runtime.fields import RECORD_FIELDS
-from snakevhc.app.scenario import load_scenario
+from snakevhc.app.scenario import from_dict, load_scenario
 
 
 def test_replay_on_the_bus_carries_the_recorded_states_and_telemetry(tmp_path):
@@ -30,7 +30,8 @@ def test_replay_on_the_bus_carries_the_recorded_states_and_telemetry(tmp_path):
     got_s, got_t, lock = [], [], threading.Lock()
     g = ProcessGroup(tmp_path)
     try:
-        rp = g.spawn("replay", "replay", str(path), "--robot", "rp", "--speed", "2", "--paused", "--listen", ep)
+        rp = g.spawn("replay", "replay", str(path), "--robot", "rp", "--speed", "2", "--paused", "--exit-at-end",
+                      "--listen", ep)
         with contextlib.closing(open_session("peer", listen=[], connect=[ep])) as zs:
             k = wire.keys("rp")
             subs = [zs.declare_subscriber(k.state, lambda s: got_s.append(wire.decode_state(s.payload.to_bytes()))),
@@ -65,3 +66,52 @@ def test_replay_on_the_bus_carries_the_recorded_states_and_telemetry(tmp_path):
         assert tm.seq % 10 == 1 and tm.values["h"] == tele[tm.seq]["h"] and tm.t == tele[tm.seq]["t"]
     assert len({tm.epoch for tm in tels if tm.seq > 1500}) == 1 and {tm.epoch for tm in tels if tm.seq <= 1500} \
         .isdisjoint({tm.epoch for tm in tels if tm.seq > 1500})  # the reset started a new run
+
+
+def k_tran(reply):
+    return from_dict(reply["scenario"]).vhc.gains.K_tran
+
+
+def test_replay_holds_at_the_end_and_a_seek_back_restores_the_estop_and_the_gains(tmp_path):
+    path = tmp_path / "s.mcap"
+    ses = Session(load_scenario("paper-circle", ["duration=600"]), McapRecorder(path, record_fields=RECORD_FIELDS))
+    ses.run(3000, [Action(500, "params", values={"gains.K_tran": 1.0}), Action(1500, "event", "estop"),
+                   Action(2500, "event", "reset")])
+    ses.close()
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    status, states = {}, []
+    g = ProcessGroup(tmp_path)
+    try:
+        rp = g.spawn("replay", "replay", str(path), "--robot", "rp", "--speed", "20", "--listen", ep)
+        with contextlib.closing(open_session("peer", listen=[], connect=[ep])) as zs:
+            k = wire.keys("rp")
+            subs = [zs.declare_subscriber(k.status, lambda s: status.update(wire.decode_status(s.payload.to_bytes()))),
+                    zs.declare_subscriber(k.state, lambda s: states.append(wire.decode_state(s.payload.to_bytes())))]
+
+            def wait(cond, what, timeout=90):
+                t_end = time.monotonic() + timeout
+                while not cond():
+                    assert rp.poll() is None, "the replay exited"
+                    assert time.monotonic() < t_end, what
+                    time.sleep(0.05)
+
+            wait(lambda: status.get("at_end") is True, f"the replay holding at its end ({status})")
+            assert status["paused"] and rp.poll() is None
+            assert k_tran(request(zs, k.params, {}, timeout=5.0)) == 1.0
+            n0 = len(states)
+            zs.put(k.events, wire.encode_event("pause", t=2.0))  # back into the e-stopped stretch
+            wait(lambda: status.get("at_end") is False and len(states) > n0
+                 and abs(states[-1].t - 2.0) < 0.01, "the replay back at t = 2 s")
+            assert states[-1].flags & wire.ESTOP  # the e-stop at 1.5 s holds at 2 s
+            assert k_tran(request(zs, k.params, {}, timeout=5.0)) == 1.0
+            zs.put(k.events, wire.encode_event("pause", t=1.0))  # before the e-stop, after the change
+            wait(lambda: abs(states[-1].t - 1.0) < 0.01, "the replay back at t = 1 s")
+            time.sleep(0.6)  # a paused replay re-sends its state every 0.5 s
+            assert not states[-1].flags & wire.ESTOP
+            zs.put(k.events, wire.encode_event("pause", t=0.2))  # before the gain change
+            wait(lambda: abs(states[-1].t - 0.2) < 0.01, "the replay back at t = 0.2 s")
+            assert k_tran(request(zs, k.params, {}, timeout=5.0)) == 0.6
+            for s in subs:
+                s.undeclare()
+    finally:
+        g.close()
