@@ -1,13 +1,15 @@
 """``snakevhc bench record``: what a full-rate MCAP recording costs the headless loop.
 
-Measured side by side in one run on the paper circle (N = 10, 1 kHz): the headless loop
-(``simulate``), the same run recorded with the writer in a background process (the loop's
-wall time until its last period, the wait for the writer to finish the file, the total),
-and with the writer in the loop's own process (the honest cost of writing 1 kHz JSON in
-Python). Wall times on a loaded machine mostly measure the load: the CPU time of the loop's
-process (the writer's process not counted) is the cost the recording adds to the loop
-itself. Also the file size and messages per channel, the 600 s size (measured in a full
-run, extrapolated from the shorter run with --quick), and the wall time of a 60 s shadow run.
+The target: the recorded run's FILE finished within 1.05x the headless loop's wall time
+(the honest end-to-end figure: the loop, the writer keeping up beside it, and closing the
+file). Measured side by side in one run, interleaved so that machine load hits all alike,
+on the paper circle (N = 10, 1 kHz): the headless loop (``simulate``); the same run recorded
+with the background writer thread (the loop's wall time until its last period, the total
+until the file is finished); the same with compression off (what encoding alone costs);
+and once with the writer in the loop's own thread (the writer's cost per period). CPU
+times are per thread: the loop's own, and the writer thread's. Also the file size and
+messages per channel, the 600 s size (measured in a full run, extrapolated from the
+shorter run with --quick), and the wall time of a 60 s shadow run.
 """
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ from snakevhc.app.record.shadow import shadow_run
 from snakevhc.app.runtime.simulation import Simulation, simulate
 from snakevhc.app.scenario import load_scenario
 
+TARGET = 1.05  # file finished / headless loop
+
 
 def _scenario(duration):
     return load_scenario("paper-circle", [f"duration={duration}", f"window_start={duration / 2}"])
@@ -31,44 +35,56 @@ def _scenario(duration):
 def bench_record(quick: bool = False) -> dict:
     """The figures (see the module docstring)."""
     dur = 20.0 if quick else 60.0
-    reps = 2 if quick else 3
+    reps = 3 if quick else 5
     sc = _scenario(dur)
     simulate(_scenario(1.0))  # compiled kernels loaded
     tmp = tempfile.mkdtemp(prefix="snakevhc-bench-record-")
     path = os.path.join(tmp, "run.mcap")
-    record_run(_scenario(1.0), path, background=False)  # the capturing kernel loaded
-    base, loop, total, inproc, base_cpu, loop_cpu = [], [], [], [], [], []
-    for _ in range(reps):  # interleaved, so machine load hits both alike
-        t0, c0 = time.perf_counter(), time.process_time()
+    record_run(_scenario(1.0), path, background=False)  # the capturing kernel and the encoder loaded
+    record_run(_scenario(1.0), path, background=True)
+    f = {k: [] for k in ("base", "base_cpu", "loop", "loop_cpu", "writer_cpu", "total", "waited", "none_total")}
+    for _ in range(reps):  # interleaved, so machine load hits all alike
+        t0, c0 = time.perf_counter(), time.thread_time()
         simulate(sc)
-        base.append(time.perf_counter() - t0)
-        base_cpu.append(time.process_time() - c0)
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = record_run(sc, path, background=True)
-        total.append(time.perf_counter() - t0)
-        loop_cpu.append(time.process_time() - c0)  # this process only: the loop's own work, not the writer's
-        loop.append(res.wall_s)
+        f["base"].append(time.perf_counter() - t0)
+        f["base_cpu"].append(time.thread_time() - c0)
+        st = {}
+        t0 = time.perf_counter()
+        res = record_run(sc, path, background=True, stats=st)
+        f["total"].append(time.perf_counter() - t0)
+        f["loop"].append(res.wall_s)
+        f["loop_cpu"].append(st["loop_cpu_s"])
+        f["writer_cpu"].append(st["writer_cpu_s"])
+        f["waited"].append(st["waited_s"])
+        size = os.path.getsize(path)
+        rec = open_recording(path)
+        t0 = time.perf_counter()
+        record_run(sc, path, background=True, compression="none")
+        f["none_total"].append(time.perf_counter() - t0)
+        size_none = os.path.getsize(path)
     t0 = time.perf_counter()
     record_run(sc, path, background=False)
-    inproc.append(time.perf_counter() - t0)
-    rec = open_recording(path)
-    size = os.path.getsize(path)
+    inproc = time.perf_counter() - t0
+    med = {k: statistics.median(v) for k, v in f.items()}
+    n = sc.n_periods
     out = {
-        "scenario": "paper-circle", "robot_s": dur, "periods": sc.n_periods, "reps": reps,
-        "headless_s": statistics.median(base),
-        "recorded_loop_s": statistics.median(loop),
-        "recorded_total_s": statistics.median(total),
-        "inprocess_total_s": inproc[0],
-        "headless_cpu_s": statistics.median(base_cpu),
-        "recorded_loop_cpu_s": statistics.median(loop_cpu),
+        "scenario": "paper-circle", "robot_s": dur, "periods": n, "reps": reps, "target_ratio": TARGET,
+        "headless_s": med["base"], "headless_cpu_s": med["base_cpu"],
+        "recorded_loop_s": med["loop"], "recorded_loop_cpu_s": med["loop_cpu"],
+        "recorded_total_s": med["total"], "loop_waited_s": med["waited"],
+        "writer_cpu_s": med["writer_cpu"], "writer_cpu_us_per_period": 1e6 * med["writer_cpu"] / n,
+        "none_total_s": med["none_total"], "none_size_mb": size_none / 1e6,
+        "inprocess_total_s": inproc,
         "messages": {k: c.count for k, c in rec.channels.items()},
         "size_mb": size / 1e6,
     }
     out["loop_slowdown"] = out["recorded_loop_s"] / out["headless_s"] - 1.0
     out["loop_cpu_overhead"] = out["recorded_loop_cpu_s"] / out["headless_cpu_s"] - 1.0
     out["total_ratio"] = out["recorded_total_s"] / out["headless_s"]
+    out["target_met"] = out["total_ratio"] <= TARGET
+    out["none_ratio"] = out["none_total_s"] / out["headless_s"]
     out["inprocess_ratio"] = out["inprocess_total_s"] / out["headless_s"]
-    out["writer_us_per_period"] = 1e6 * (out["inprocess_total_s"] - out["headless_s"]) / sc.n_periods
+    out["writer_us_per_period"] = 1e6 * (out["inprocess_total_s"] - out["headless_s"]) / n
     if quick:
         out["size_600s_mb"] = out["size_mb"] * 600.0 / dur
         out["size_600s_measured"] = False
@@ -96,19 +112,24 @@ def bench_record(quick: bool = False) -> dict:
 
 def show(r: dict) -> None:
     """The figures as text."""
+    verdict = "met" if r["target_met"] else "NOT met"
+    print(f"target: recorded run's file finished within {r['target_ratio']:.2f}x the headless loop: "
+          f"{r['total_ratio']:.2f}x, {verdict}")
     print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
           f"load average {r['load_avg_1min']:.1f}:")
     print(f"  headless loop                      {r['headless_s']:.3f} s")
     print(f"  recorded, background writer: loop  {r['recorded_loop_s']:.3f} s "
-          f"({100 * r['loop_slowdown']:+.1f}% vs headless)")
-    print(f"  CPU time of the loop's process     {r['headless_cpu_s']:.3f} s headless, "
-          f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%; the writer's "
-          f"process not counted)")
+          f"({100 * r['loop_slowdown']:+.1f}% vs headless; waited for the writer {r['loop_waited_s']:.3f} s)")
+    print(f"  CPU time of the loop's thread      {r['headless_cpu_s']:.3f} s headless, "
+          f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%); the writer's "
+          f"thread {r['writer_cpu_s']:.3f} s ({r['writer_cpu_us_per_period']:.1f} us per period)")
     print(f"  recorded, background writer: file  {r['recorded_total_s']:.3f} s total "
-          f"({r['total_ratio']:.1f}x headless)")
+          f"({r['total_ratio']:.2f}x headless), {r['size_mb']:.1f} MB")
+    print(f"  same, compression none: file       {r['none_total_s']:.3f} s total "
+          f"({r['none_ratio']:.2f}x headless), {r['none_size_mb']:.1f} MB")
     print(f"  recorded, writer in the loop       {r['inprocess_total_s']:.3f} s "
-          f"({r['inprocess_ratio']:.1f}x headless; {r['writer_us_per_period']:.1f} us of writing per period)")
-    print(f"  messages {r['messages']}, {r['size_mb']:.1f} MB")
+          f"({r['inprocess_ratio']:.2f}x headless; {r['writer_us_per_period']:.1f} us of writing per period)")
+    print(f"  messages {r['messages']}")
     how = "measured" if r["size_600s_measured"] else "extrapolated"
     extra = f", written in {r['record_600s_total_s']:.1f} s" if r.get("record_600s_total_s") else ""
     print(f"  600 s recording: {r['size_600s_mb']:.0f} MB ({how}{extra})")

@@ -74,8 +74,13 @@ def _stages():
         from snakevhc.control.analysis import analyse
         analyse(load_scenario("paper-circle"))
 
+    def recorder():
+        from snakevhc.app.record import encode
+        encode.encode_block(encode.cmd_template(2, False), np.zeros((2, 3)), 0, 0, 0, 1, 1, 0)
+
     return [("the simulation loop", loop), ("the robot node", plant), ("the controller node", controller),
-            ("drawn-path checks", drawing), ("the dashboard's gain analysis", analysis)]
+            ("drawn-path checks", drawing), ("the dashboard's gain analysis", analysis),
+            ("the recorder's encoder", recorder)]
 
 
 def warmup(stream=None, prog: str = "snakevhc warmup") -> float:

@@ -104,7 +104,9 @@ def scenario_schema() -> bytes:
                 required=("seq", "toml"))
 
 
-# ---- per-period encoders (one MCAP message per period; built a chunk at a time) -----------------
+# ---- the reference per-period encoders: one msgspec object per period (a chunk at a time) ---------
+# The recorder writes with the fast encoder (app.record.encode: same field names, same values,
+# checked against these by a test); these stay as the plain statement of each message.
 
 def _split(blob: bytes) -> list[bytes]:
     """b'[{..},{..}]' -> [b'{..}', b'{..}'] (numbers and arrays never contain '},{')."""

@@ -25,6 +25,9 @@ from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import Scenario, ScenarioError
 
 CHUNK = 10_000
+# periods per chunk when recording: the writer encodes a chunk while the loop runs the next, so
+# the file is finished one chunk's encoding after the loop's last period
+RECORD_CHUNK = 500
 PHYSICAL_EVENTS = ("estop", "reset")
 
 
@@ -80,8 +83,13 @@ class Session:
         if self.recorder is not None:
             self.recorder.message("scenario", self.ns, msg)
 
-    def advance(self, n: int, chunk: int = CHUNK):
+    def advance(self, n: int, chunk: int | None = None):
         """Run up to n periods (fewer if the run stopped); returns (records, ys, us) of them."""
+        return self._advance(n, chunk, True)
+
+    def _advance(self, n: int, chunk: int | None, captured: bool):
+        if chunk is None:
+            chunk = CHUNK if self.recorder is None else RECORD_CHUNK
         out = []
         left = int(n)
         T_ns = period_ns(self.sim.scenario)
@@ -89,18 +97,19 @@ class Session:
             m = min(chunk, left)
             k0 = self.sim.k
             rec, ys, us = self.sim.advance_captured(m, estop=self.estopped)
-            if self.recorder is not None and len(rec):
+            if self.recorder is not None and len(rec):  # the recorder may keep these arrays: fresh per chunk
                 self.recorder.periods(self.n, self.ns, T_ns, k0, rec, ys, us, self.estopped)
             self.n += len(rec)
             self.ns += T_ns * len(rec)
             left -= m
-            out.append((rec, ys, us))
+            out.append((rec, ys, us) if captured else (rec,))
             if len(rec) < m:
                 break
+        N = self.sim.N
+        empty = (np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1)))
         if not out:
-            N = self.sim.N
-            return np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1))
-        return tuple(np.concatenate([o[i] for o in out]) for i in range(3))
+            return empty if captured else empty[:1]
+        return tuple(np.concatenate([o[i] for o in out]) for i in range(len(out[0])))
 
     def set_params(self, changes: dict, dry_run: bool = False) -> dict:
         """Apply a parameter change by the params service's rules; the service's reply as a dict."""
@@ -162,7 +171,7 @@ class Session:
                 self.apply(acts[i])
                 i += 1
             stop = acts[i].n if i < len(acts) else total
-            rec, _, _ = self.advance(min(stop, total) - self.n)
+            (rec,) = self._advance(min(stop, total) - self.n, None, False)
             if keep:
                 kept.append(rec)
             if progress:
@@ -178,19 +187,30 @@ class Session:
             self.recorder.close()
 
 
-def record_run(scenario: Scenario, path, progress=None, background: bool = True, compression: str = "zstd"):
-    """A headless run (``snakevhc run ... --out FILE.mcap``): the RunResult, every period recorded."""
+def record_run(scenario: Scenario, path, progress=None, background: bool = True, compression: str = "zstd",
+               stats: dict | None = None):
+    """A headless run (``snakevhc run ... --out FILE.mcap``): the RunResult, every period recorded.
+
+    ``stats`` (a dict), if given, receives the loop thread's CPU time and, with the background
+    writer, its thread's CPU time, the loop's waits for it and the wait for the file at close [s].
+    """
     from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
     cls = BackgroundRecorder if background else McapRecorder
     rec = cls(path, robot="sim", record_fields=RECORD_FIELDS, compression=compression,
               extra_meta={"control_period": repr(scenario.control_period), "scenario": scenario.name})
     ses = Session(scenario, recorder=rec)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     try:
         records = ses.run(scenario.n_periods, progress=progress, keep=True)
         wall = time.perf_counter() - t0
+        loop_cpu = time.thread_time() - c0
     finally:
         ses.close()
+    if stats is not None:
+        stats["loop_cpu_s"] = loop_cpu
+        for k in ("writer_cpu_s", "waited_s", "close_wait_s"):
+            if hasattr(rec, k):
+                stats[k] = getattr(rec, k)
     return finish(scenario, records, ses.sim.status, ses.sim.t, wall)
 
 

@@ -1,34 +1,250 @@
-"""Write snakevhc recordings as MCAP files, in this process or in a background process.
+"""Write snakevhc recordings as MCAP files, in the caller's thread or in a background writer thread.
 
 ``McapRecorder`` owns the file: channels with JSON schemas (see ``schema``), the metadata
 record ``snakevhc`` (kind, robot, format version, control period), and one message per
-period on state/cmd/telemetry. Encoding 1 kHz JSON in Python costs more than the compiled
-loop itself (see ``snakevhc bench record``), so ``BackgroundRecorder`` does the encoding and
-writing in a child process: the loop only hands over its chunks of arrays.
+period on state/cmd/telemetry. A chunk of periods is encoded at once (``encode``: orjson
+formats each channel's float block, a compiled kernel builds the Message records), and
+the open MCAP chunk is compressed while it fills, so closing the file leaves little to do.
+
+``BackgroundRecorder`` runs the same recorder in a writer thread: the loop hands over its
+chunk's arrays (no copy, no pickling) and goes on. The compiled loop and the encoder's
+kernel run without the GIL, zstd compression releases it too; only orjson's formatting and
+a little glue hold it, so the writer gets the second core while the loop keeps the first.
+
+Compression: ``zstd`` (level 1: on this JSON it is both smaller and about 2.5x faster than
+zstd's default level 3), ``zstd:LEVEL`` (e.g. ``zstd:-3``, faster and larger), ``lz4`` or
+``none``.
 """
 from __future__ import annotations
 
-import gc
-import json
-import os
-import pickle
 import queue
-import subprocess
-import sys
-import tempfile
 import threading
 import time
+import zlib
 
 import numpy as np
-from mcap.records import MessageIndex
-from mcap.writer import CompressionType, Writer
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Chunk, ChunkIndex
+from mcap.writer import CompressionType, IndexType, Writer
 
-from snakevhc.app.record import schema
+from snakevhc.app.record import encode, schema
+from snakevhc.app.record.encode import encode_block, split_records
 
-# MCAP Message record: opcode, record length, channel id, sequence, log time, publish time, then the data
-_MSG_HDR = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
-_MSG_OPCODE = 0x05
+try:
+    import lz4.frame as _lz4
+except ImportError:  # pragma: no cover - mcap installs it
+    _lz4 = None
+
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+ZSTD_LEVEL = 1
+_ZSTD_MIN = -(1 << 17)  # zstd's fastest level (ZSTD_minCLevel)
+
+
+def parse_compression(spec: str) -> tuple[str, int]:
+    """'zstd' | 'zstd:LEVEL' | 'lz4' | 'none' -> (name, zstd level); ValueError naming the choices."""
+    name, _, level = str(spec).partition(":")
+    if name not in COMPRESSION or (level and name != "zstd"):
+        raise ValueError(f"compression must be one of zstd, zstd:LEVEL, lz4, none; got {spec!r}")
+    if not level:
+        return name, ZSTD_LEVEL
+    try:
+        lvl = int(level)
+    except ValueError:
+        raise ValueError(f"compression zstd:LEVEL needs an integer level, got {spec!r}") from None
+    if not _ZSTD_MIN <= lvl <= zstandard.MAX_COMPRESSION_LEVEL:
+        raise ValueError(f"compression zstd:LEVEL: level must be in {_ZSTD_MIN}..{zstandard.MAX_COMPRESSION_LEVEL}, "
+                         f"got {lvl}")
+    return name, lvl
+
+
+class _Index:
+    """The message index of one channel in the open chunk: blocks of (log time, offset) pairs."""
+
+    def __init__(self, channel_id: int):
+        self.channel_id = channel_id
+        self._blocks: list[np.ndarray] = []
+        self._pairs: list[tuple[int, int]] = []
+
+    def add(self, log_time: int, offset: int) -> None:
+        self._pairs.append((log_time, offset))
+
+    def add_block(self, logs: np.ndarray, offsets: np.ndarray) -> None:
+        e = np.empty((len(logs), 2), dtype="<u8")
+        e[:, 0] = logs
+        e[:, 1] = offsets
+        self._blocks.append(e)
+
+    def write(self, stream: RecordBuilder) -> None:
+        """The MessageIndex record (entries in file order, as mcap's own writer has them)."""
+        parts = list(self._blocks)
+        if self._pairs:
+            parts.append(np.array(self._pairs, dtype="<u8").reshape(-1, 2))
+        e = np.concatenate(parts) if parts else np.zeros((0, 2), "<u8")
+        e = e[np.argsort(e[:, 1], kind="stable")]
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(16 * len(e))
+        stream.write(e.tobytes())
+        stream.finish_record()
+
+
+class _StreamChunk:
+    """The open chunk (the interface of mcap's ChunkBuilder), compressed and checksummed as it fills."""
+
+    def __init__(self, compression: str, level: int, crc: bool):
+        self.compression = compression
+        # a compressed chunk carries its compressor's checksum of the data (zstd: XXH64, lz4: XXH32), checked
+        # by every decompression and ~10x cheaper than a second CRC-32 over the same bytes
+        self._zc = zstandard.ZstdCompressor(level=level, write_checksum=True) if compression == "zstd" else None
+        self._crc_on = crc and compression == "none"
+        self.record_writer = RecordBuilder()  # small records (schemas, channels, single messages)
+        self._begin()
+
+    def _begin(self):
+        self.message_start_time = 0
+        self.message_end_time = 0
+        self.num_messages = 0
+        self.message_indices: dict[int, _Index] = {}
+        self._size = 0
+        self._crc = 0
+        self._parts: list[bytes] = []
+        if self.compression == "zstd":
+            self._z = self._zc.compressobj()
+        elif self.compression == "lz4":
+            self._z = _lz4.LZ4FrameCompressor(content_checksum=True)
+            self._parts.append(self._z.begin())
+        else:
+            self._z = None
+
+    @property
+    def count(self) -> int:
+        return self._size + self.record_writer.count
+
+    def _push(self, data) -> None:
+        self._size += len(data)
+        if self._crc_on:
+            self._crc = zlib.crc32(data, self._crc)
+        if self._z is None:
+            self._parts.append(bytes(data))
+        else:
+            out = self._z.compress(data)
+            if out:
+                self._parts.append(out)
+
+    def _drain(self) -> None:
+        if self.record_writer.count:
+            self._push(self.record_writer.end())
+
+    def _index(self, cid: int) -> _Index:
+        idx = self.message_indices.get(cid)
+        if idx is None:
+            idx = self.message_indices[cid] = _Index(cid)
+        return idx
+
+    def _times(self, lo: int, hi: int) -> None:
+        self.message_start_time = lo if self.num_messages == 0 else min(self.message_start_time, lo)
+        self.message_end_time = max(self.message_end_time, hi)
+
+    def add_channel(self, channel) -> None:
+        channel.write(self.record_writer)
+
+    def add_schema(self, sch) -> None:
+        sch.write(self.record_writer)
+
+    def add_message(self, message) -> None:
+        self._times(message.log_time, message.log_time)
+        self._index(message.channel_id).add(message.log_time, self.count)
+        self.num_messages += 1
+        message.write(self.record_writer)
+
+    def add_block(self, data: np.ndarray, cid: int, logs: np.ndarray, offsets: np.ndarray) -> None:
+        """Message records already built (``encode.encode_block``), logged at ``logs`` (non-decreasing)."""
+        self._drain()
+        self._index(cid).add_block(logs, offsets + self._size)
+        self._times(int(logs[0]), int(logs[-1]))
+        self.num_messages += len(logs)
+        self._push(data)
+
+    def finish(self) -> tuple[bytes, int, int]:
+        """(compressed data, uncompressed size, CRC-32 of the uncompressed data or 0)."""
+        self._drain()
+        if self._z is not None:
+            self._parts.append(self._z.flush())
+        return b"".join(self._parts), self._size, self._crc
+
+    def reset(self) -> None:
+        self._begin()
+
+
+class _Writer(Writer):
+    """mcap's Writer with the chunk compressed as it fills (_StreamChunk) at a chosen zstd level.
+
+    Everything else (header, schemas, channels, metadata, summary, statistics, chunk
+    indexes) is mcap's own code; this replaces its chunk builder and chunk finalisation.
+    """
+
+    def __init__(self, stream, chunk_size: int, compression: str, level: int):
+        super().__init__(stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self._Writer__chunk_builder = _StreamChunk(compression, level, self._Writer__enable_crcs)
+        self._name = "" if compression == "none" else compression
+
+    def add_block(self, data, cid: int, logs: np.ndarray, offsets: np.ndarray) -> None:
+        """Many Message records of one channel at once (what add_message does, for a block)."""
+        m = len(logs)
+        st = self._Writer__statistics
+        lo, hi = int(logs[0]), int(logs[-1])
+        st.message_start_time = lo if st.message_count == 0 else min(st.message_start_time, lo)
+        st.message_end_time = max(st.message_end_time, hi)
+        st.channel_message_counts[cid] += m
+        st.message_count += m
+        self._Writer__chunk_builder.add_block(data, cid, logs, offsets)
+        self._Writer__maybe_finalize_chunk()
+
+    def _Writer__finalize_chunk(self):  # replaces Writer.__finalize_chunk (same records, streamed data)
+        cb = self._Writer__chunk_builder
+        if cb.num_messages == 0:
+            return
+        self._Writer__statistics.chunk_count += 1
+        data, size, crc = cb.finish()
+        chunk = Chunk(compression=self._name, data=data, message_start_time=cb.message_start_time,
+                      message_end_time=cb.message_end_time, uncompressed_crc=crc, uncompressed_size=size)
+        rb, stream = self._Writer__record_builder, self._Writer__stream
+        self._Writer__flush()
+        chunk_start = stream.tell()
+        chunk.write(rb)
+        index = ChunkIndex(message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                           chunk_start_offset=chunk_start, chunk_length=rb.count, message_index_offsets={},
+                           message_index_length=0, compression=chunk.compression, compressed_size=len(data),
+                           uncompressed_size=size)
+        self._Writer__flush()
+        mi_start = stream.tell()
+        if self._Writer__index_types & IndexType.MESSAGE:
+            for cid, idx in cb.message_indices.items():
+                index.message_index_offsets[cid] = mi_start + rb.count
+                idx.write(rb)
+        index.message_index_length = rb.count
+        self._Writer__flush()
+        self._Writer__chunk_indices.append(index)
+        cb.reset()
+
+
+_PRIVATE = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__record_builder", "_Writer__stream",
+            "_Writer__flush", "_Writer__maybe_finalize_chunk", "_Writer__chunk_indices", "_Writer__index_types",
+            "_Writer__enable_crcs")
+
+
+def _mcap_known() -> bool:
+    """True when the installed mcap Writer has the internals _Writer builds on."""
+    global _KNOWN
+    if _KNOWN is None:
+        probe = Writer(_Null(), compression=CompressionType.NONE)
+        _KNOWN = all(hasattr(probe, a) for a in _PRIVATE)
+    return _KNOWN
+
+
+_KNOWN = None
 
 
 class McapRecorder:
@@ -36,12 +252,15 @@ class McapRecorder:
 
     def __init__(self, path, robot: str = "sim", kind: str = schema.KIND_SIMULATION,
                  record_fields=(), compression: str = "zstd", chunk_size: int = 4 << 20, extra_meta=None):
-        if compression not in COMPRESSION:
-            raise ValueError(f"compression must be one of {', '.join(COMPRESSION)}, got {compression!r}")
+        cname, level = parse_compression(compression)
         self.path = str(path)
         self.robot = robot
         self._f = open(self.path, "wb")
-        self._w = Writer(self._f, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self.fast = _mcap_known()
+        if self.fast:
+            self._w = _Writer(self._f, chunk_size, cname, level)
+        else:  # another mcap version: its own Writer, one add_message per message, its default levels
+            self._w = Writer(self._f, chunk_size=chunk_size, compression=COMPRESSION[cname])
         self._w.start(profile="", library="snakevhc")
         self.record_fields = tuple(record_fields)
         self._ch: dict[str, int] = {}
@@ -50,7 +269,7 @@ class McapRecorder:
         self.meta = {"kind": kind, "robot": robot, "format": str(schema.FORMAT_VERSION)}
         self.meta.update({k: str(v) for k, v in (extra_meta or {}).items()})
         self.closed = False
-        self.bulk = True  # vectorised Message records (see _bulk); False: one add_message per message
+        self.bulk = True  # whole blocks of Message records at once; False: one add_message per message
 
     def channel(self, name: str, schema_name: str, schema_json: bytes) -> int:
         """Register channel ``name`` (once) and return its id."""
@@ -86,81 +305,38 @@ class McapRecorder:
         """Messages on one channel; log_ns a list of int ns (non-decreasing), datas a list of bytes."""
         cid = self._default_channel(name)
         s = self._seq[name]
-        if not datas:
-            return
-        if not (self.bulk and self._bulk(cid, log_ns, datas, s)):
-            add = self._w.add_message
-            for i, (ns, d) in enumerate(zip(log_ns, datas)):
-                add(cid, ns, d, ns, s + i)
+        add = self._w.add_message
+        for i, (ns, d) in enumerate(zip(log_ns, datas)):
+            add(cid, int(ns), d, int(ns), (s + i) % (1 << 32))
         self._seq[name] = s + len(datas)
         self.counts[name] += len(datas)
 
-    def _bulk(self, cid, log_ns, datas, seq0) -> bool:
-        """Append many Message records to the open chunk at once (what add_message does, vectorised).
-
-        Uses the mcap Writer's chunk builder and statistics; returns False (nothing written) if
-        this mcap version does not have them, and the caller falls back to add_message.
-        """
-        w = self._w
-        cb = getattr(w, "_Writer__chunk_builder", None)
-        st = getattr(w, "_Writer__statistics", None)
-        fin = getattr(w, "_Writer__maybe_finalize_chunk", None)
-        if cb is None or st is None or fin is None or not hasattr(cb, "record_writer"):
-            return False
-        m = len(datas)
-        lens = np.fromiter(map(len, datas), np.int64, m)
-        log = np.asarray(log_ns, dtype=np.int64)
-        hdr = np.empty(m, _MSG_HDR)
-        hdr["op"] = _MSG_OPCODE
-        hdr["len"] = lens + (_MSG_HDR.itemsize - 9)
-        hdr["ch"] = cid
-        hdr["seq"] = (seq0 + np.arange(m)) % (1 << 32)
-        hdr["log"] = log
-        hdr["pub"] = log
-        hb = hdr.tobytes()
-        step = _MSG_HDR.itemsize
-        parts = [b""] * (2 * m)
-        parts[0::2] = [hb[i:i + step] for i in range(0, step * m, step)]
-        parts[1::2] = datas
-        base = cb.record_writer.count
-        offs = base + np.concatenate(([0], np.cumsum(lens + step)[:-1]))
-        cb.record_writer.write(b"".join(parts))
-        idx = cb.message_indices.get(cid)
-        if idx is None:
-            idx = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
-        lo, hi = int(log.min()), int(log.max())
-        idx.records.extend(zip(log.tolist(), offs.tolist()))
-        cb.message_start_time = lo if cb.num_messages == 0 else min(cb.message_start_time, lo)
-        cb.message_end_time = max(cb.message_end_time, hi)
-        cb.num_messages += m
-        st.message_start_time = lo if st.message_count == 0 else min(st.message_start_time, lo)
-        st.message_end_time = max(st.message_end_time, hi)
-        st.channel_message_counts[cid] += m
-        st.message_count += m
-        fin()
-        return True
+    def _block(self, name: str, tmpl, block, n0: int, k0: int, ns0: int, T_ns: int) -> None:
+        """One message per row of ``block`` on channel ``name`` (see encode.encode_block)."""
+        cid = self._default_channel(name)
+        s = self._seq[name]
+        m = len(block)
+        if self.fast and self.bulk:
+            data, offs = encode_block(tmpl, block, n0, k0, ns0, T_ns, cid, s)
+            self._w.add_block(data, cid, ns0 + T_ns * np.arange(m, dtype=np.int64), offs)
+            self._seq[name] = s + m
+            self.counts[name] += m
+        else:
+            data, offs = encode_block(tmpl, block, n0, k0, ns0, T_ns, cid, s)
+            self.write_many(name, (ns0 + T_ns * np.arange(m, dtype=np.int64)).tolist(), split_records(data, offs))
 
     def periods(self, n0: int, ns0: int, T_ns: int, k0: int, rec, ys, us, estop: bool = False) -> None:
         """One state, cmd and telemetry message per period; rec rows carry the record fields."""
         m = len(rec)
         if not m:
             return
-        was = gc.isenabled()
-        gc.disable()  # many short-lived tuples and bytes, no cycles: the collector only costs time here
-        try:
-            self._periods(n0, ns0, T_ns, k0, rec, ys, us, estop)
-        finally:
-            if was:
-                gc.enable()
-
-    def _periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop):
-        m = len(rec)
-        it = self.record_fields.index("t")
-        t = rec[:, it]
-        log = (ns0 + T_ns * np.arange(m, dtype=np.int64)).tolist()
-        self.write_many("state", log, schema.encode_states(n0, k0, t, ys))
-        self.write_many("cmd", log, schema.encode_cmds(n0, k0, t, us, estop))
-        self.write_many("telemetry", log, schema.encode_records(n0, k0, self.record_fields, rec))
+        names = self.record_fields
+        t = rec[:, names.index("t")]
+        j = us.shape[1]
+        self._block("state", encode.state_template(j), np.column_stack((t, ys)), n0, k0, ns0, T_ns)
+        self._block("cmd", encode.cmd_template(j, bool(estop)), np.column_stack((t, us)), n0, k0, ns0, T_ns)
+        self._block("telemetry", encode.record_template(names), rec[:, encode.record_columns(names)],
+                    n0, k0, ns0, T_ns)
 
     def set_meta(self, **kw) -> None:
         """Extra key/values for the ``snakevhc`` metadata record (written on close)."""
@@ -188,134 +364,80 @@ class McapRecorder:
         self.close()
 
 
-def _slot_dir() -> str:
-    return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
+class _Null:
+    """A stream that forgets what it is given (the probe writer of McapRecorder)."""
 
+    def write(self, data):
+        return len(data)
 
-def _child_main(stdin, stdout) -> int:
-    """The writer process: (op, args) items from stdin until None; acks freed slots and the counts on stdout."""
-    _op, args, kw = pickle.load(stdin)
-    rec = McapRecorder(*args, **kw)
-    maps = {}
-    try:
-        while True:
-            item = pickle.load(stdin)
-            if item is None:
-                break
-            op, a = item
-            if op == "periods_slot":
-                slot, fname, nbytes, shapes, rest = a
-                mm = maps.get(fname)
-                if mm is None:
-                    mm = maps[fname] = np.memmap(fname, dtype=np.float64, mode="r", shape=(nbytes // 8,))
-                arrs, off = [], 0
-                for r, c in shapes:
-                    arrs.append(np.asarray(mm[off:off + r * c]).reshape(r, c))
-                    off += r * c
-                n0, ns0, T_ns, k0, estop = rest
-                rec.periods(n0, ns0, T_ns, k0, *arrs, estop)
-                stdout.write(f"F {slot}\n".encode())
-                stdout.flush()
-            else:
-                getattr(rec, op)(*a)
-    finally:
-        rec.close()
-        stdout.write(b"C " + json.dumps(rec.counts).encode() + b"\n")
-        stdout.flush()
-    return 0
+    def tell(self):
+        return 0
 
 
 class BackgroundRecorder:
-    """McapRecorder's interface, executed by a child process; the loop only copies its arrays.
+    """McapRecorder's interface, executed by a writer thread; the loop only queues its arrays.
 
-    Per-period arrays go through memory-mapped slots (files in /dev/shm): the loop copies a
-    chunk into a free slot and sends the slot number; the child encodes and writes it and
-    hands the slot back. ``slots`` bounds the memory: when the writer falls that far behind,
-    the loop waits for it (``waited_s`` says how long in total). Other messages are pickled.
+    ``periods`` queues references to the arrays (the caller must not modify them
+    afterwards: ``Session`` hands over each chunk's fresh arrays). ``pending`` bounds the
+    queued calls: when the writer falls that far behind, the loop waits for it
+    (``waited_s`` says how long in total). ``writer_cpu_s`` is the writer thread's CPU time.
     """
 
     def __init__(self, path, robot: str = "sim", kind: str = schema.KIND_SIMULATION, record_fields=(),
-                 compression: str = "zstd", slots: int = 8, extra_meta=None):
-        if compression not in COMPRESSION:
-            raise ValueError(f"compression must be one of {', '.join(COMPRESSION)}, got {compression!r}")
-        kw = dict(robot=robot, kind=kind, record_fields=tuple(record_fields), compression=compression,
-                  extra_meta=extra_meta)
+                 compression: str = "zstd", pending: int = 64, extra_meta=None):
         self.path = str(path)
-        # lowest priority from the first instruction on (imports included): the loop comes first
-        boot = "import os, runpy; os.nice(19); runpy.run_module('snakevhc.app.record.writer', run_name='__main__')"
-        self._proc = subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self._out = self._proc.stdin
-        pickle.dump(("init", (self.path,), kw), self._out, protocol=5)
-        self._out.flush()
-        self._nslots = max(1, int(slots))
-        self._slots = []          # (file name, memmap, bytes)
-        self._free: queue.Queue = queue.Queue()
-        self._counts_line = None
-        self._acks = threading.Thread(target=self._read_acks, daemon=True, name="snakevhc-recorder-acks")
-        self._acks.start()
+        self._rec = McapRecorder(path, robot=robot, kind=kind, record_fields=record_fields,
+                                 compression=compression, extra_meta=extra_meta)
+        self._q: queue.Queue = queue.Queue(maxsize=max(1, int(pending)))
+        self._error: BaseException | None = None
         self.counts = None
         self.waited_s = 0.0
         self.close_wait_s = 0.0
+        self.writer_cpu_s = 0.0
         self.closed = False
+        self._thread = threading.Thread(target=self._run, daemon=True, name="snakevhc-recorder")
+        self._thread.start()
 
-    def _read_acks(self):
-        for line in self._proc.stdout:
-            if line.startswith(b"F "):
-                self._free.put(int(line[2:]))
-            elif line.startswith(b"C "):
-                self._counts_line = line[2:]
-        self._free.put(None)  # the child is gone
+    def _run(self):
+        c0 = time.thread_time()
+        rec = self._rec
+        while True:
+            item = self._q.get()
+            if item is None:
+                break
+            if self._error is not None:
+                continue  # keep draining, so the loop never blocks on a dead writer
+            op, args = item
+            try:
+                getattr(rec, op)(*args)
+            except BaseException as exc:  # noqa: BLE001 - reported to the loop by its next call / close
+                self._error = exc
+        try:
+            rec.close()
+        except BaseException as exc:  # noqa: BLE001
+            self._error = self._error or exc
+        self.writer_cpu_s = time.thread_time() - c0
 
     def _send(self, item):
-        if self._proc.poll() is not None:
-            raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.returncode})")
+        if self._error is not None:
+            raise RuntimeError(f"the recorder of {self.path} stopped: {self._error!r}") from self._error
+        if self.closed:
+            raise RuntimeError(f"the recorder of {self.path} is closed")
         try:
-            pickle.dump(item, self._out, protocol=5)
-            self._out.flush()
-        except (BrokenPipeError, OSError) as exc:
-            raise RuntimeError(f"the recorder of {self.path} stopped: {exc}") from None
-
-    def _slot(self, nbytes):
-        """A free slot of at least nbytes (a new one while fewer than ``slots`` exist), or None."""
-        try:
-            i = self._free.get_nowait()
-        except queue.Empty:
-            if len(self._slots) < self._nslots:
-                fd, fname = tempfile.mkstemp(prefix="snakevhc-rec-", dir=_slot_dir())
-                os.ftruncate(fd, nbytes)
-                os.close(fd)
-                self._slots.append((fname, np.memmap(fname, dtype=np.float64, mode="r+", shape=(nbytes // 8,)),
-                                    nbytes))
-                return len(self._slots) - 1
+            self._q.put_nowait(item)
+        except queue.Full:
             t0 = time.perf_counter()
-            i = self._free.get()
+            self._q.put(item)
             self.waited_s += time.perf_counter() - t0
-        if i is None:
-            raise RuntimeError(f"the recorder of {self.path} stopped (exit code {self._proc.poll()})")
-        if self._slots[i][2] < nbytes:
-            self._free.put(i)
-            return None
-        return i
 
     def periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop=False):
-        arrs = (rec, ys, us)
-        nbytes = 8 * sum(a.size for a in arrs)
-        i = self._slot(nbytes) if nbytes else None
-        if i is None:  # larger than a slot (the robot grew at a reset): pickled
-            self._send(("periods", (n0, ns0, T_ns, k0, rec, ys, us, estop)))
-            return
-        fname, mm, size = self._slots[i]
-        off = 0
-        for a in arrs:
-            mm[off:off + a.size] = a.ravel()
-            off += a.size
-        self._send(("periods_slot", (i, fname, size, [a.shape for a in arrs], (n0, ns0, T_ns, k0, estop))))
+        self._send(("periods", (n0, ns0, T_ns, k0, rec, ys, us, bool(estop))))
 
     def message(self, name, log_ns, obj):
-        self._send(("message", (name, log_ns, obj)))
+        self._send(("write", (name, int(log_ns), schema.encode(obj))))  # encoded now: obj may change later
 
     def set_meta(self, **kw):
-        self._send(("set_meta_dict", (kw,)))
+        self._send(("set_meta_dict", (dict(kw),)))
 
     def close(self, timeout: float | None = None) -> None:
         """Finish the file (waits for the writer to write everything queued)."""
@@ -323,34 +445,17 @@ class BackgroundRecorder:
             return
         self.closed = True
         t0 = time.perf_counter()
-        try:
-            pickle.dump(None, self._out, protocol=5)
-            self._out.close()
-        except (BrokenPipeError, OSError):
-            pass
-        try:
-            self._proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            raise TimeoutError(f"the recorder of {self.path} did not finish within {timeout} s") from None
-        finally:
-            self._acks.join(5.0)
-            for fname, _mm, _n in self._slots:
-                try:
-                    os.unlink(fname)
-                except OSError:
-                    pass
-            self.close_wait_s = time.perf_counter() - t0
-        if self._proc.returncode != 0:
-            raise RuntimeError(f"the recorder of {self.path} failed (exit code {self._proc.returncode})")
-        self.counts = json.loads((self._counts_line or b"null").decode())
+        self._q.put(None)
+        self._thread.join(timeout)
+        self.close_wait_s = time.perf_counter() - t0
+        if self._thread.is_alive():
+            raise TimeoutError(f"the recorder of {self.path} did not finish within {timeout} s")
+        if self._error is not None:
+            raise RuntimeError(f"the recorder of {self.path} failed: {self._error!r}") from self._error
+        self.counts = dict(self._rec.counts)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
-
-
-if __name__ == "__main__":
-    sys.exit(_child_main(sys.stdin.buffer, sys.stdout.buffer))

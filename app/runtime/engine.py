@@ -70,7 +70,7 @@ def engine_buffers(N: int) -> dict:
     )
 
 
-@njit()
+@njit(nogil=True)
 def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_true, T, n_sub, k0, n,
                 noise, limits, estop, rec, ys, us, ws_plant, ws_ctrl, y, th, thd, p, pdot, u, ua, tele, hv,
                 cs_hold):
@@ -84,7 +84,8 @@ def run_periods(rp, x, ctrl_id, cp, cs, l_ctrl, path_kind, pdata, hint, hint_tru
     coasts to rest and its controller never winds up. limits = [lam_dot_max, phi0_max].
     rec (n, REC_SIZE) receives one row per period (app.runtime.fields); ys (n, 2N + 4) and
     us (n, N - 1), when they have rows, receive each period's measurement and applied
-    torques (recordings); pass (0, ...) arrays to skip them.
+    torques (recordings); pass (0, ...) arrays to skip them. Runs without the GIL (a
+    recorder's writer thread works beside it): no other thread may touch these arrays meanwhile.
     """
     capture = ys.shape[0] > 0
     N = th.shape[0]

@@ -1,0 +1,204 @@
+"""The fast per-period encoder: a chunk of periods to complete MCAP Message records in two passes.
+
+Per chunk and channel, orjson formats the whole float block (one row per period, the
+columns in message order) at once; a compiled kernel (no GIL held) then walks that text and
+writes, per row, the MCAP Message record: its header (opcode, length, channel, sequence,
+log and publish time) and the JSON object, built from a template of the message's literal
+bytes (keys, brackets, commas, ``true``/``false``) with the row's numbers and the period
+indices n and k put in. The messages are the reference encoder's (``schema.encode_states``
+and friends: msgspec, one object per period) value for value: orjson writes the same
+shortest round-trip floats, and null for NaN and infinities, as msgspec does.
+"""
+from __future__ import annotations
+
+import json
+from functools import cache
+
+import numpy as np
+import orjson
+
+from snakevhc.app.record import schema
+from snakevhc.sim.jit import njit
+
+MSG_HEADER = 31  # opcode u8, record length u64, channel u16, sequence u32, log time u64, publish time u64
+_OPCODE_MESSAGE = 0x05
+_INT_MAX = 20  # digits of an int64 with its sign
+# template slots: what follows each literal
+END, N_SLOT, K_SLOT, FLOAT_SLOT = 0, 1, 2, 3
+
+
+class Template:
+    """A message's literal bytes and its slots: the period index n, the robot index k, or the next float.
+
+    ``fields``: (name, kind) with kind "n", "k", "float", an int (an array of that many
+    floats) or a bool (the literal true/false). The object is written compactly, the keys
+    in this order, as msgspec writes a Struct.
+    """
+
+    def __init__(self, fields):
+        lits, slots, cur = [], [], "{"
+        n_float = 0
+        for i, (name, kind) in enumerate(fields):
+            cur += ("," if i else "") + json.dumps(name) + ":"
+            if kind in ("n", "k"):
+                lits.append(cur)
+                slots.append(N_SLOT if kind == "n" else K_SLOT)
+                cur = ""
+            elif kind == "float":
+                lits.append(cur)
+                slots.append(FLOAT_SLOT)
+                cur = ""
+                n_float += 1
+            elif isinstance(kind, bool):
+                cur += "true" if kind else "false"
+            elif isinstance(kind, int):
+                cur += "["
+                for j in range(kind):
+                    lits.append(cur + ("," if j else ""))
+                    slots.append(FLOAT_SLOT)
+                    cur = ""
+                n_float += kind
+                cur += "]"
+            else:
+                raise ValueError(f"field {name!r}: unknown kind {kind!r}")
+        lits.append(cur + "}")
+        slots.append(END)
+        raw = [s.encode() for s in lits]
+        self.lit = np.frombuffer(b"".join(raw), dtype=np.uint8).copy() if any(raw) else np.zeros(0, np.uint8)
+        self.lit_off = np.concatenate(([0], np.cumsum([len(r) for r in raw]))).astype(np.int64)
+        self.slots = np.array(slots, dtype=np.int64)
+        self.n_float = n_float
+        self.n_int = sum(1 for s in slots if s in (N_SLOT, K_SLOT))
+
+
+@njit(nogil=True)
+def _put_le(out, o, value, nbytes):
+    for b in range(nbytes):
+        out[o + b] = (value >> (8 * b)) & 0xFF
+
+
+@njit(nogil=True)
+def _put_int(out, o, v):
+    if v < 0:
+        out[o] = 45  # '-'
+        o += 1
+        v = -v
+    if v == 0:
+        out[o] = 48
+        return o + 1
+    d = 0
+    w = v
+    while w > 0:
+        d += 1
+        w //= 10
+    for i in range(d - 1, -1, -1):
+        out[o + i] = 48 + v % 10
+        v //= 10
+    return o + d
+
+
+@njit(nogil=True)
+def assemble(src, lit, lit_off, slots, m, n0, k0, ns0, T_ns, cid, seq0, out, offs):
+    """Write m Message records into out (offs: each record's start); returns (bytes written, src read).
+
+    src is orjson's text of an (m, n_float) block: ``[[a,b,...],[...],...]``; each float
+    slot of the template takes the next number (up to its ',' or ']') of the row.
+    """
+    pos = 1  # after the outer '['
+    o = 0
+    S = slots.shape[0]
+    for i in range(m):
+        h = o
+        offs[i] = h
+        o += 31
+        pos += 1  # the row's '['
+        for s in range(S):
+            for q in range(lit_off[s], lit_off[s + 1]):
+                out[o] = lit[q]
+                o += 1
+            sl = slots[s]
+            if sl == 1:
+                o = _put_int(out, o, n0 + i)
+            elif sl == 2:
+                o = _put_int(out, o, k0 + i)
+            elif sl == 3:
+                c = src[pos]
+                while c != 44 and c != 93:  # ',' or ']'
+                    out[o] = c
+                    o += 1
+                    pos += 1
+                    c = src[pos]
+                pos += 1
+        pos += 1  # ',' between rows, or the closing ']'
+        log = ns0 + T_ns * i
+        out[h] = 5
+        _put_le(out, h + 1, o - h - 9, 8)
+        _put_le(out, h + 9, cid, 2)
+        _put_le(out, h + 11, (seq0 + i) & 0xFFFFFFFF, 4)
+        _put_le(out, h + 15, log, 8)
+        _put_le(out, h + 23, log, 8)
+    return o, pos
+
+
+_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+
+
+def encode_block(tmpl: Template, block: np.ndarray, n0: int, k0: int, ns0: int, T_ns: int, cid: int, seq0: int):
+    """Message records of the rows of ``block`` (m, tmpl.n_float): (bytes as a uint8 array, offsets (m,)).
+
+    Row i is period n0 + i, robot period k0 + i, logged at ns0 + i * T_ns, sequence seq0 + i.
+    """
+    block = np.ascontiguousarray(block, dtype=np.float64)
+    m = block.shape[0]
+    if block.ndim != 2 or block.shape[1] != tmpl.n_float:
+        raise ValueError(f"block of shape {block.shape} for a message of {tmpl.n_float} numbers")
+    if m == 0:
+        return np.zeros(0, np.uint8), np.zeros(0, np.int64)
+    src = np.frombuffer(orjson.dumps(block, option=_NUMPY), dtype=np.uint8)
+    per_row = MSG_HEADER + len(tmpl.lit) + _INT_MAX * tmpl.n_int
+    out = np.empty(m * per_row + len(src), dtype=np.uint8)
+    offs = np.empty(m, dtype=np.int64)
+    o, pos = assemble(src, tmpl.lit, tmpl.lit_off, tmpl.slots, m, int(n0), int(k0), int(ns0), int(T_ns),
+                      int(cid), int(seq0), out, offs)
+    if pos != len(src):  # a number that is not one token: never from orjson's float arrays
+        raise RuntimeError(f"encoder read {pos} of {len(src)} bytes of the block's text")
+    return out[:o], offs
+
+
+def split_records(buf: np.ndarray, offs: np.ndarray) -> list[bytes]:
+    """The JSON payloads (bytes) of records written by ``encode_block``: one per message."""
+    b = buf.tobytes()
+    ends = list(offs[1:]) + [len(b)]
+    return [b[int(s) + MSG_HEADER:int(e)] for s, e in zip(offs, ends)]
+
+
+# ---- the templates of the per-period channels (the reference: schema.encode_states, encode_cmds, encode_records) --
+
+@cache
+def state_template(j: int) -> Template:
+    """State of a robot with j = N - 1 joints; its floats: t, then a row of y (Plant.measure order)."""
+    return Template([("n", "n"), ("k", "k"), ("t", "float")]
+                    + [(f, j if f in ("phi", "phi_dot") else "float") for f in schema.STATE_FIELDS])
+
+
+@cache
+def cmd_template(j: int, estop: bool) -> Template:
+    """Command of j joints; its floats: t, then the applied torques."""
+    return Template([("n", "n"), ("k", "k"), ("t", "float"), ("u", j), ("estop", bool(estop))])
+
+
+@cache
+def record_template(names: tuple) -> Template:
+    """Telemetry with the record fields ``names``; its floats: the columns ``record_columns(names)``."""
+    return Template([("n", "n"), ("k", "k"), ("t", "float")]
+                    + [(f, "float") for f in names if f not in ("n", "k", "t")])
+
+
+@cache
+def record_columns(names: tuple) -> np.ndarray:
+    """The record columns in telemetry message order: t, then the fields other than n, k, t."""
+    return np.array([names.index("t")] + [i for i, f in enumerate(names) if f not in ("n", "k", "t")])
+
+
+__all__ = ["Template", "encode_block", "split_records", "assemble", "MSG_HEADER", "state_template",
+           "cmd_template", "record_template", "record_columns"]
