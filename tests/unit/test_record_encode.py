@@ -1,0 +1,118 @@
+"""The fast per-period encoder gives the reference encoder's messages, value for value and bit for bit."""
+import json
+import struct
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from snakevhc.app.record import encode, schema
+from snakevhc.app.record.reader import iter_all
+from snakevhc.app.record.writer import McapRecorder, parse_compression
+from snakevhc.app.runtime.fields import RECORD_FIELDS
+
+EXTREMES = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 2.225073858507201e-308, 1e-300,
+            1.7976931348623157e308, -1.7976931348623157e308, 1e16, 1e21, 1e22, 123456789.123, 0.1, 1 / 3,
+            9007199254740993.0, 1e-7, 3e-5, -2.5, 1.0, 4.35e-320]
+
+
+def _same(a, b, where="") -> None:
+    """Equal JSON values, floats equal bit for bit (so -0.0 is not 0.0) and of the same type."""
+    assert type(a) is type(b), (where, a, b)
+    if isinstance(a, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float):
+        assert struct.pack("<d", a) == struct.pack("<d", b), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
+def _block(rng, m, c, nonfinite=False):
+    """Random doubles over every exponent (random bit patterns), the extremes, and NaN/inf when asked."""
+    x = rng.integers(0, 2**64, size=(m, c), dtype=np.uint64).view(np.float64).copy()
+    if not nonfinite:
+        bad = ~np.isfinite(x)
+        x[bad] = rng.standard_normal(bad.sum())
+    flat = x.reshape(-1)
+    picks = rng.choice(flat.size, size=min(flat.size, 3 * len(EXTREMES)), replace=False)
+    flat[picks] = np.resize(EXTREMES, len(picks))
+    flat[rng.choice(flat.size, size=flat.size // 4, replace=False)] = rng.standard_normal(flat.size // 4) * 10.0
+    if nonfinite:
+        flat[:3] = [np.nan, np.inf, -np.inf]
+    return x
+
+
+def _decode(tmpl, block, n0, k0):
+    data, offs = encode.encode_block(tmpl, block, n0, k0, 0, 1_000_000, 1, 0)
+    return [json.loads(p) for p in encode.split_records(data, offs)]
+
+
+@pytest.mark.parametrize("nonfinite", [False, True])
+def test_fast_messages_decode_to_the_reference_values(nonfinite):
+    rng = np.random.default_rng(7 + nonfinite)
+    m = 400
+    for j in (1, 9):
+        t, ys, us = _block(rng, m, 1, nonfinite)[:, 0], _block(rng, m, 2 * j + 6, nonfinite), _block(rng, m, j, nonfinite)
+        n0, k0 = 2**40 + 3, 17
+        fast = _decode(encode.state_template(j), np.column_stack((t, ys)), n0, k0)
+        ref = [json.loads(b) for b in schema.encode_states(n0, k0, t, ys)]
+        _same(fast, ref, "state")
+        for estop in (False, True):
+            fast = _decode(encode.cmd_template(j, estop), np.column_stack((t, us)), n0, k0)
+            ref = [json.loads(b) for b in schema.encode_cmds(n0, k0, t, us, estop)]
+            _same(fast, ref, "cmd")
+    rec = _block(rng, m, len(RECORD_FIELDS), nonfinite)
+    fast = _decode(encode.record_template(RECORD_FIELDS), rec[:, encode.record_columns(RECORD_FIELDS)], 0, 0)
+    ref = [json.loads(b) for b in schema.encode_records(0, 0, RECORD_FIELDS, rec)]
+    _same(fast, ref, "telemetry")
+    if nonfinite:  # the schema's rule: NaN and infinities are written as null
+        assert fast[0]["t"] is None and ref[0]["t"] is None
+
+
+def test_finite_floats_round_trip_exactly():
+    rng = np.random.default_rng(3)
+    x = _block(rng, 1000, 9)
+    msgs = _decode(encode.cmd_template(9, False), np.column_stack((x[:, 0], x)), 0, 0)
+    back = np.array([[mm["t"]] + mm["u"] for mm in msgs])
+    assert back.tobytes() == np.column_stack((x[:, 0], x)).tobytes()
+
+
+def test_a_block_of_the_wrong_width_is_refused():
+    with pytest.raises(ValueError, match="numbers"):
+        encode.encode_block(encode.cmd_template(3, False), np.zeros((4, 3)), 0, 0, 0, 1, 1, 0)
+
+
+def test_compression_choices_and_their_files_hold_the_same_messages(tmp_path):
+    assert parse_compression("zstd") == ("zstd", 1) and parse_compression("zstd:-3") == ("zstd", -3)
+    assert parse_compression("lz4")[0] == "lz4" and parse_compression("none")[0] == "none"
+    for bad in ("gzip", "lz4:3", "zstd:x", "zstd:99"):
+        with pytest.raises(ValueError, match="compression"):
+            parse_compression(bad)
+    rng = np.random.default_rng(5)
+    m, N = 1500, 4
+    rec = rng.standard_normal((m, len(RECORD_FIELDS)))
+    rec[:, RECORD_FIELDS.index("t")] = np.arange(m) * 1e-3
+    ys, us = rng.standard_normal((m, 2 * N + 4)), rng.standard_normal((m, N - 1))
+    out = []
+    for c in ("zstd", "zstd:-3", "lz4", "none"):
+        path = tmp_path / f"{c.replace(':', '_')}.mcap"
+        w = McapRecorder(path, record_fields=RECORD_FIELDS, compression=c, chunk_size=64 << 10)  # several chunks
+        for i in range(0, m, 500):
+            w.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + 500], ys[i:i + 500], us[i:i + 500], i >= 1000)
+        w.close()
+        with open(path, "rb") as f:
+            r = make_reader(f)
+            summ = r.get_summary()
+            assert len(summ.chunk_indexes) > 3
+            assert {ci.compression for ci in summ.chunk_indexes} == {c.split(":")[0] if c != "none" else ""}
+            seq = [(ch.topic, msg.sequence, msg.log_time) for _, ch, msg in r.iter_messages(log_time_order=True)]
+        assert sorted(seq) == sorted((f"/snakevhc/sim/{n}", k, k * 1_000_000)
+                                     for n in ("state", "cmd", "telemetry") for k in range(m))
+        out.append(list(iter_all(path)))
+    assert all(o == out[0] for o in out[1:]) and len(out[0]) == 3 * m
