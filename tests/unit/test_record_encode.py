@@ -58,7 +58,8 @@ def test_fast_messages_decode_to_the_reference_values(nonfinite):
     rng = np.random.default_rng(7 + nonfinite)
     m = 400
     for j in (1, 9):
-        t, ys, us = _block(rng, m, 1, nonfinite)[:, 0], _block(rng, m, 2 * j + 6, nonfinite), _block(rng, m, j, nonfinite)
+        t = _block(rng, m, 1, nonfinite)[:, 0]
+        ys, us = _block(rng, m, 2 * j + 6, nonfinite), _block(rng, m, j, nonfinite)
         n0, k0 = 2**40 + 3, 17
         fast = _decode(encode.state_template(j), np.column_stack((t, ys)), n0, k0)
         ref = [json.loads(b) for b in schema.encode_states(n0, k0, t, ys)]
