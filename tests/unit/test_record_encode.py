@@ -117,3 +117,38 @@ def test_compression_choices_and_their_files_hold_the_same_messages(tmp_path):
                                      for n in ("state", "cmd", "telemetry") for k in range(m))
         out.append(list(iter_all(path)))
     assert all(o == out[0] for o in out[1:]) and len(out[0]) == 3 * m
+
+
+def test_message_indexes_point_at_their_messages(tmp_path):
+    """Each chunk's MessageIndex entries (what viewers seek by) name a Message record of that channel and time."""
+    import lz4.frame
+    import zstandard
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+    rng = np.random.default_rng(11)
+    m, N = 1200, 3
+    rec = rng.standard_normal((m, len(RECORD_FIELDS)))
+    ys, us = rng.standard_normal((m, 2 * N + 4)), rng.standard_normal((m, N - 1))
+    for c in ("zstd", "lz4", "none"):
+        path = tmp_path / f"{c}.mcap"
+        w = McapRecorder(path, record_fields=RECORD_FIELDS, compression=c, chunk_size=100 << 10)
+        w.message("events", 0, {"n": 0, "k": 0, "t": 0.0, "seq": 0, "event": "estop", "fields": {}})
+        for i in range(0, m, 300):
+            w.periods(i, i * 1000, 1000, i, rec[i:i + 300], ys[i:i + 300], us[i:i + 300])
+        w.close()
+        seen, data = 0, b""
+        with open(path, "rb") as f:
+            for r in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+                if isinstance(r, Chunk):
+                    if r.compression == "zstd":
+                        data = zstandard.decompress(r.data, r.uncompressed_size)
+                    else:
+                        data = lz4.frame.decompress(r.data) if r.compression == "lz4" else bytes(r.data)
+                    assert len(data) == r.uncompressed_size
+                elif isinstance(r, MessageIndex):
+                    for log, off in r.records:
+                        assert data[off] == 0x05
+                        assert int.from_bytes(data[off + 9:off + 11], "little") == r.channel_id
+                        assert int.from_bytes(data[off + 15:off + 23], "little") == log
+                        seen += 1
+        assert seen == 3 * m + 1
