@@ -13,7 +13,8 @@ a little glue hold it, so the writer gets the second core while the loop keeps t
 
 Compression: ``zstd`` (level 1: on this JSON it is both smaller and about 2.5x faster than
 zstd's default level 3), ``zstd:LEVEL`` (e.g. ``zstd:-3``, faster and larger), ``lz4`` or
-``none``.
+``none``. A compressed chunk carries its compressor's own checksum of the data (checked by
+every decompression) and leaves mcap's optional CRC-32 of it at 0; uncompressed chunks keep it.
 """
 from __future__ import annotations
 
@@ -235,6 +236,16 @@ _PRIVATE = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__record_bu
             "_Writer__enable_crcs")
 
 
+class _Null:
+    """A stream that forgets what it is given (the probe writer of _mcap_known)."""
+
+    def write(self, data):
+        return len(data)
+
+    def tell(self):
+        return 0
+
+
 def _mcap_known() -> bool:
     """True when the installed mcap Writer has the internals _Writer builds on."""
     global _KNOWN
@@ -362,16 +373,6 @@ class McapRecorder:
 
     def __exit__(self, *exc):
         self.close()
-
-
-class _Null:
-    """A stream that forgets what it is given (the probe writer of McapRecorder)."""
-
-    def write(self, data):
-        return len(data)
-
-    def tell(self):
-        return 0
 
 
 class BackgroundRecorder:
