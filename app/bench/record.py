@@ -82,6 +82,9 @@ def bench_record(quick: bool = False) -> dict:
     out["loop_cpu_overhead"] = out["recorded_loop_cpu_s"] / out["headless_cpu_s"] - 1.0
     out["total_ratio"] = out["recorded_total_s"] / out["headless_s"]
     out["target_met"] = out["total_ratio"] <= TARGET
+    # on two free cores the file cannot be finished before the writer's own work is done: a lower
+    # bound of total_ratio that load does not inflate the way it inflates wall times
+    out["writer_to_loop_cpu"] = out["writer_cpu_s"] / out["recorded_loop_cpu_s"]
     out["none_ratio"] = out["none_total_s"] / out["headless_s"]
     out["inprocess_ratio"] = out["inprocess_total_s"] / out["headless_s"]
     out["writer_us_per_period"] = 1e6 * (out["inprocess_total_s"] - out["headless_s"]) / n
@@ -123,6 +126,8 @@ def show(r: dict) -> None:
     print(f"  CPU time of the loop's thread      {r['headless_cpu_s']:.3f} s headless, "
           f"{r['recorded_loop_cpu_s']:.3f} s recorded ({100 * r['loop_cpu_overhead']:+.1f}%); the writer's "
           f"thread {r['writer_cpu_s']:.3f} s ({r['writer_cpu_us_per_period']:.1f} us per period)")
+    print(f"  writer's CPU / loop's CPU          {r['writer_to_loop_cpu']:.2f} (on two free cores the file is "
+          f"finished no sooner than ~{max(1.0, r['writer_to_loop_cpu']):.2f}x the headless loop)")
     print(f"  recorded, background writer: file  {r['recorded_total_s']:.3f} s total "
           f"({r['total_ratio']:.2f}x headless), {r['size_mb']:.1f} MB")
     print(f"  same, compression none: file       {r['none_total_s']:.3f} s total "
