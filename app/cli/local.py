@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--publish-hz", type=float, default=60.0)
     ap.add_argument("--history-every", type=int, default=10, metavar="K", help="history row every K periods")
     ap.add_argument("--paused", action="store_true")
+    ap.add_argument("--record-dir", default=None, metavar="DIR",
+                    help="where recordings started from the dashboard go (default <temp>/snakevhc-recordings)")
     add_session_args(ap, role="plant")
     return ap
 
@@ -37,7 +39,8 @@ def main(argv=None) -> int:
         print(f"snakevhc live: error: {exc}", file=sys.stderr)
         return 2
     session = session_from_args(args)
-    loop = LiveLoop(session, args.robot, sc, args.scale, args.publish_hz, args.paused, args.history_every)
+    loop = LiveLoop(session, args.robot, sc, args.scale, args.publish_hz, args.paused, args.history_every,
+                    record_dir=args.record_dir)
     signal.signal(signal.SIGTERM, lambda *_: loop.stop())
     try:
         loop.run()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import errno
 import ipaddress
+import os
 import socket
 import sys
 import threading
@@ -41,6 +42,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--loop-listen", metavar="ENDPOINT", type=v.endpoint, default=None,
                    help="where the local robot listens for Zenoh (default a free tcp/127.0.0.1 port); "
                         "other observers and scripts can connect there")
+    p.add_argument("--record-dir", default=None, metavar="DIR",
+                   help="where the Files panel's recordings go (default <temp dir>/snakevhc-recordings)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
     add_session_args(p, role="client")
     p.set_defaults(func=serve)
@@ -75,10 +78,17 @@ def start_loop(sup: Supervisor, args, endpoint: str) -> None:
     ov = sum((["--set", o] for o in args.overrides), [])
     if args.sim_mode == "local":
         sup.start("simulation", "snakevhc.app.cli.local", "--robot", args.robot, "--scenario", args.scenario,
-                  *ov, "--scale", str(args.scale), "--publish-hz", str(args.publish_hz), "--listen", endpoint)
+                  *ov, "--scale", str(args.scale), "--publish-hz", str(args.publish_hz), "--listen", endpoint,
+                  "--record-dir", record_dir(args))
         return
     for name, cmd in zip(("plant", "controller"), node_commands(args, endpoint, ov)):
         sup.start(name, *cmd)
+
+
+def record_dir(args) -> str:
+    """The folder of the Files panel's recordings (--record-dir, else <temp dir>/snakevhc-recordings), absolute."""
+    from snakevhc.app.record.live import default_dir
+    return os.path.abspath(getattr(args, "record_dir", None) or default_dir())
 
 
 WAIT_COMPILE = "waiting for the simulation: compiling kernels (first run only, ~30 s)…"
@@ -132,7 +142,7 @@ def serve(args) -> int:
         # the page says what it waits for while the dashboard builds (its gain analysis compiles on a cold cache)
         note = server.gui.add_markdown(f"**snakevhc** — {WAIT_COMPILE if cold else 'starting…'}")
         dash = Dashboard(server, obs, sc, defaults=load_scenario("paper-circle"),
-                         can_scale=args.sim_mode == "local" and not observe_only)
+                         can_scale=args.sim_mode == "local" and not observe_only, record_dir=record_dir(args))
         note.remove()
         dash.waiting = WAIT_COMPILE if cold else WAIT_START
         dash.scale.value = next((k for k, val in SCALES.items() if val == args.scale), "1×")

@@ -16,6 +16,7 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import request
+from snakevhc.app.record.live import record_key
 from snakevhc.app.record.shadow import shadow_key
 from snakevhc.app.runtime.fields import HISTORY_FIELDS
 from snakevhc.app.scenario import ScenarioError, from_dict
@@ -185,6 +186,11 @@ class Observer:
         """Ask the loop to run ``changes`` ahead from its live state (a fork of its simulation); the
         reply has no ``ok`` True when nothing serves the key (a real robot, a remote node)."""
         return request(self.session, shadow_key(self.keys.robot), {"set": changes, "horizon_s": horizon_s}, timeout)
+
+    def record(self, what: str, timeout: float = 30.0) -> dict:
+        """Ask the loop to start, stop or report its own recording (app.record.live); no ``ok`` True
+        when nothing serves the key (the loop is not the dashboard's local one)."""
+        return request(self.session, record_key(self.keys.robot), {"record": what}, timeout)
 
     def _cache(self, reply):
         try:

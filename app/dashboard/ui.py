@@ -48,10 +48,14 @@ class Dashboard:
 
     ``can_scale``: the loop obeys a time scale (the local simulation). ``real_robot``
     (default: ``not can_scale``): edits apply on Enter only, and large gain steps ask first.
+    ``record_dir``: where the Files panel's recordings go (the local loop's own folder when it records).
     """
 
-    def __init__(self, server: viser.ViserServer, obs, scenario, defaults=None, can_scale=True, real_robot=None):
+    def __init__(self, server: viser.ViserServer, obs, scenario, defaults=None, can_scale=True, real_robot=None,
+                 record_dir=None):
+        from snakevhc.app.record.live import default_dir
         self.server = server
+        self.record_dir = record_dir or default_dir()
         self.obs = obs
         self.sc = scenario                # the loop's scenario as last read (or the local one)
         self.defaults = defaults or scenario
@@ -310,6 +314,7 @@ class Dashboard:
     def stop(self):
         self._stop.set()
         self.thread.join(timeout=2)
+        self.files.close()
 
     def _render_loop(self):
         next_plot = next_status = next_sync = next_scene = 0.0
@@ -377,6 +382,7 @@ class Dashboard:
                      + f"{h}{speed} · {self.sc.controller.upper()}")
         self._set_md(self.robot_md, robot.markdown(obs, st, age, tele))
         self.files.describe_source()
+        self.files.refresh_recording()
         self._show_divergence(st)
 
     def _show_divergence(self, st):

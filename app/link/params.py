@@ -47,12 +47,14 @@ class ParamsService:
 
     ``get_scenario()`` returns the current Scenario; ``apply_scenario(sc)`` installs a new
     one (it may raise ValueError to refuse). Both are called from the Zenoh callback
-    thread, so they must be thread-safe; handle() itself is serialized by a lock.
+    thread, so they must be thread-safe; handle() itself is serialized by a lock. With
+    ``with_changes=True`` it is called ``apply_scenario(sc, changes)`` (changes: the accepted dict).
     """
 
-    def __init__(self, get_scenario, apply_scenario, settable=SETTABLE):
+    def __init__(self, get_scenario, apply_scenario, settable=SETTABLE, with_changes: bool = False):
         self.get_scenario = get_scenario
         self.apply_scenario = apply_scenario
+        self.with_changes = bool(with_changes)
         self.settable = tuple(settable)
         self._lock = threading.Lock()
         self.accepted = 0
@@ -104,7 +106,7 @@ class ParamsService:
             return self._refuse(str(exc))
         if not req.get("dry_run"):
             try:
-                self.apply_scenario(new)
+                self.apply_scenario(new, changes) if self.with_changes else self.apply_scenario(new)
             except (ValueError, ScenarioError) as exc:
                 return self._refuse(str(exc))
         self.accepted += 1

@@ -107,6 +107,7 @@ class BusRecorder:
         self.plant_gone = threading.Event()
         self.stop = threading.Event()
         self.last_state = (0, 0.0)
+        self.first_t = None        # robot time of the first state recorded
         self.n_state = 0
         self._raw = None
         self.params_errors = 0
@@ -173,6 +174,8 @@ class BusRecorder:
             self.bad[name] += 1
             return
         if name == "state":
+            if self.first_t is None:
+                self.first_t = obj["t"]
             self.last_state = (obj["seq"], obj["t"])
             self.n_state += 1
         self.rec.message(name, ns, obj)

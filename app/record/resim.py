@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import tomllib
 
+from snakevhc.app.link.params import SETTABLE
 from snakevhc.app.record import schema
 from snakevhc.app.record.reader import RecordingError, iter_all, iter_messages, iter_raw, open_recording
 from snakevhc.app.record.session import Action, Session
+from snakevhc.app.runtime.simulation import Simulation
 from snakevhc.app.scenario import ScenarioError, from_dict
 
 
@@ -35,7 +37,7 @@ class ResimReport:
     def message(self) -> str:
         if self.ok:
             return (f"reproduced bit for bit: {self.periods} periods, {self.messages} messages "
-                    f"(state, cmd, telemetry, events, params, scenario)")
+                    f"(state, cmd, telemetry, events, params, scenario, start)")
         d = self.difference
         where = f"{d['channel']} message {d['index']}"
         if d.get("n") is not None:
@@ -127,7 +129,7 @@ class _Comparer:
         self._check(name, ns, schema.encode(obj))
 
     def leftovers(self):
-        for name in ("state", "cmd", "telemetry", "events", "params", "scenario"):
+        for name in schema.CHANNELS:
             got = self._next(name)
             if got is not None:
                 obj = json.loads(got[1])
@@ -140,6 +142,14 @@ class _Comparer:
 
     def close(self):
         pass
+
+
+def load_start(path, rec) -> dict | None:
+    """The simulation state a recording started from (it started mid-run), or None (it starts at t = 0)."""
+    if "start" not in rec.channels:
+        return None
+    m = next(iter_messages(path, "start", rec.robot), None)
+    return None if m is None else {k: v for k, v in m.items() if k not in ("n", "seq")}
 
 
 def load_script(path):
@@ -173,12 +183,19 @@ def resimulate(path) -> ResimReport:
     if set(fields) != set(RECORD_FIELDS):
         raise RecordingError(f"{path}: telemetry fields {fields} differ from this version's record fields")
     total = rec.count("telemetry")
+    start = load_start(path, rec)
+    if start is not None:
+        try:
+            Simulation.from_snapshot(sc, start)
+        except (ValueError, KeyError, TypeError) as exc:
+            raise RecordingError(f"{path}: the recorded start state does not load: {exc}") from None
     cmp = _Comparer(path, rec.robot, RECORD_FIELDS)
     t0 = time.perf_counter()
     diff = None
     ses = None
     try:
-        ses = Session(sc, recorder=cmp)
+        # the dashboard's loop also takes robot.* changes (u_max, friction) at run time
+        ses = Session(sc, recorder=cmp, start=start, settable=SETTABLE + ("robot",))
         ses.run(total, script)
         diff = cmp.leftovers()
     except _Differs as d:

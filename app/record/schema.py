@@ -10,6 +10,8 @@ so Foxglove, Lichtblick and PlotJuggler open the file unchanged. Topics are
     events     every event (estop, reset, ...), at the period index it took effect
     params     every accepted parameter change, at the period index it took effect
     scenario   the scenario TOML at the start and after every reset
+    start      a recording that starts mid-run (the dashboard's Files panel): the simulation's state
+               then (plant x, compensators cs, path hints, period k, the noise streams' start period)
 
 Per-period messages carry ``n`` (period index since the recording started, monotone),
 ``k`` (the robot's period index, 0 after a reset) and ``t`` (robot time, s). Log times
@@ -25,7 +27,7 @@ import msgspec
 KIND_SIMULATION = "simulation"
 KIND_BUS = "bus"
 FORMAT_VERSION = 1
-CHANNELS = ("state", "cmd", "telemetry", "events", "params", "scenario")
+CHANNELS = ("state", "cmd", "telemetry", "events", "params", "scenario", "start")
 PERIOD_CHANNELS = ("state", "cmd", "telemetry")
 METADATA_NAME = "snakevhc"
 
@@ -102,6 +104,13 @@ def params_schema() -> bytes:
 def scenario_schema() -> bytes:
     return object_schema("snakevhc.Scenario", {**_IDX, "seq": _INT, "toml": {"type": "string"}},
                 required=("seq", "toml"))
+
+
+def start_schema() -> bytes:
+    arr = {**_ARR, "description": "the Simulation array of that name (app.runtime.simulation.Simulation.snapshot)"}
+    return object_schema("snakevhc.Start", {**_IDX, "seq": _INT, "status": _INT, "noise_start": _INT,
+                                            "x": arr, "cs": arr, "hint": arr, "hint_true": arr},
+                         required=("seq", "status", "noise_start", "x", "cs", "hint", "hint_true"))
 
 
 # ---- per-period encoders (one MCAP message per period; built a chunk at a time) -----------------

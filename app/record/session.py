@@ -50,8 +50,17 @@ def period_ns(scenario: Scenario) -> int:
 class Session:
     """See the module docstring. ``recorder``: a McapRecorder / BackgroundRecorder or None."""
 
-    def __init__(self, scenario: Scenario, recorder=None, settable=SETTABLE):
-        self.sim = Simulation(scenario)
+    def __init__(self, scenario: Scenario, recorder=None, settable=SETTABLE, start: dict | None = None,
+                 sim: Simulation | None = None):
+        """``start``: begin from a ``Simulation.snapshot`` (a recording that started mid-run), not t = 0.
+        ``sim``: record a Simulation someone else drives (the dashboard's local loop): it applies events
+        and changes itself and reports them with ``note_*``; the recording starts with its snapshot."""
+        if sim is not None:
+            self.sim = sim
+        elif start is not None:
+            self.sim = Simulation.from_snapshot(scenario, start)
+        else:
+            self.sim = Simulation(scenario)
         self.recorder = recorder
         self.n = 0             # periods since the session started
         self.ns = 0            # recording time of the next period [ns]
@@ -60,6 +69,8 @@ class Session:
         self.resets = 0
         self.params = ParamsService(lambda: self.sim.scenario, self.sim.update, settable=settable)
         self._scenario_message()
+        if sim is not None or start is not None:
+            self._start_message()
 
     @property
     def scenario(self) -> Scenario:
@@ -69,30 +80,64 @@ class Session:
     def status(self) -> int:
         return self.sim.status
 
+    def where(self) -> dict:
+        """Where the session is: period index n, robot period k and robot time t (message heads)."""
+        return {"n": self.n, "k": self.sim.k, "t": self.sim.t}
+
     def _head(self) -> dict:
         s = self.seq
         self.seq += 1
-        return {"n": self.n, "k": self.sim.k, "t": self.sim.t, "seq": s}
+        return {**self.where(), "seq": s}
+
+    def _message(self, name, msg):
+        if self.recorder is not None:
+            self.recorder.message(name, self.ns, msg)
 
     def _scenario_message(self):
         msg = self._head()
         msg["toml"] = self.sim.scenario.to_toml()
+        self._message("scenario", msg)
+
+    def _start_message(self):
+        msg = self._head()
+        msg.update(self.sim.snapshot())
+        self._message("start", msg)
+
+    def note_periods(self, k0: int, rec, ys, us, estop: bool) -> None:
+        """Periods k0 ... of the simulation ran (records, measurements, applied torques): record them."""
+        m = len(rec)
+        if not m:
+            return
+        T_ns = period_ns(self.sim.scenario)
         if self.recorder is not None:
-            self.recorder.message("scenario", self.ns, msg)
+            self.recorder.periods(self.n, self.ns, T_ns, k0, rec, ys, us, bool(estop))
+        self.n += m
+        self.ns += T_ns * m
+
+    def note_params(self, changes: dict) -> None:
+        """An accepted parameter change took effect now: record it."""
+        msg = self._head()
+        msg["set"] = changes
+        self._message("params", msg)
+
+    def note_event(self, name: str, fields: dict, head: dict | None = None) -> None:
+        """An event took effect (head: where the session was just before it; a reset moves k and t)."""
+        msg = dict(head or self.where(), seq=self.seq, event=name, fields=fields)
+        self.seq += 1
+        self._message("events", msg)
+        if name == "reset":
+            self.resets += 1
+            self._scenario_message()
 
     def advance(self, n: int, chunk: int = CHUNK):
         """Run up to n periods (fewer if the run stopped); returns (records, ys, us) of them."""
         out = []
         left = int(n)
-        T_ns = period_ns(self.sim.scenario)
         while left > 0 and self.sim.status == STATUS_OK:
             m = min(chunk, left)
             k0 = self.sim.k
             rec, ys, us = self.sim.advance_captured(m, estop=self.estopped)
-            if self.recorder is not None and len(rec):
-                self.recorder.periods(self.n, self.ns, T_ns, k0, rec, ys, us, self.estopped)
-            self.n += len(rec)
-            self.ns += T_ns * len(rec)
+            self.note_periods(k0, rec, ys, us, self.estopped)
             left -= m
             out.append((rec, ys, us))
             if len(rec) < m:
@@ -106,17 +151,14 @@ class Session:
         """Apply a parameter change by the params service's rules; the service's reply as a dict."""
         reply = json.loads(self.params.handle(json.dumps({"set": changes, "dry_run": dry_run}).encode()))
         if reply.get("ok") and not dry_run:
-            msg = self._head()
-            msg["set"] = changes
-            if self.recorder is not None:
-                self.recorder.message("params", self.ns, msg)
+            self.note_params(changes)
         return reply
 
     def event(self, name: str, **fields) -> None:
         """Apply an event (see the module docstring); ScenarioError/WireError if it is refused."""
         if name not in wire.EVENT_NAMES:
             raise wire.WireError(f"unknown event {name!r}; known: {', '.join(wire.EVENT_NAMES)}")
-        head = {"n": self.n, "k": self.sim.k, "t": self.sim.t}
+        head = self.where()
         if name == "reset":
             changes = fields.get("set") or {}
             if not isinstance(changes, dict):
@@ -124,7 +166,6 @@ class Session:
             sc = self.sim.scenario.with_overrides(changes) if changes else self.sim.scenario
             self.sim.reset(sc)
             self.estopped = False
-            self.resets += 1
         elif name == "estop":
             self.estopped = True
         elif name == "set":
@@ -132,12 +173,7 @@ class Session:
             if not isinstance(values, dict):
                 raise ScenarioError("set: values must be a table of scenario sections")
             self.sim.update(self.sim.scenario.with_overrides(values))
-        msg = dict(head, seq=self.seq, event=name, fields=fields)
-        self.seq += 1
-        if self.recorder is not None:
-            self.recorder.message("events", self.ns, msg)
-        if name == "reset":
-            self._scenario_message()
+        self.note_event(name, fields, head)
 
     def apply(self, action: Action) -> None:
         if action.kind == "params":
@@ -157,19 +193,18 @@ class Session:
         acts = sorted(script, key=lambda a: a.n)
         i = 0
         kept = []
-        while self.n < total and self.sim.status == STATUS_OK:
-            while i < len(acts) and acts[i].n <= self.n:
+        while True:
+            while i < len(acts) and acts[i].n <= self.n:  # a stopped (diverged) run still takes its reset
                 self.apply(acts[i])
                 i += 1
+            if self.n >= total or self.sim.status != STATUS_OK:
+                break
             stop = acts[i].n if i < len(acts) else total
             rec, _, _ = self.advance(min(stop, total) - self.n)
             if keep:
                 kept.append(rec)
             if progress:
                 progress(self.n / total)
-        while i < len(acts) and acts[i].n <= self.n and self.sim.status == STATUS_OK:
-            self.apply(acts[i])  # actions at the very end
-            i += 1
         return np.concatenate(kept) if keep and kept else (np.zeros((0, REC_SIZE)) if keep else None)
 
     def close(self) -> None:

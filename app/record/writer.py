@@ -70,7 +70,8 @@ class McapRecorder:
                   "telemetry": ("snakevhc.Record", lambda: schema.record_schema(self.record_fields)),
                   "events": ("snakevhc.Event", schema.event_schema),
                   "params": ("snakevhc.Params", schema.params_schema),
-                  "scenario": ("snakevhc.Scenario", schema.scenario_schema)}
+                  "scenario": ("snakevhc.Scenario", schema.scenario_schema),
+                  "start": ("snakevhc.Start", schema.start_schema)}
         title, make = makers[name]
         return self.channel(name, title, make())
 
@@ -193,13 +194,17 @@ def _slot_dir() -> str:
 
 
 def _child_main(stdin, stdout) -> int:
-    """The writer process: (op, args) items from stdin until None; acks freed slots and the counts on stdout."""
+    """The writer process: (op, args) items from stdin until None (or the end of stdin: the loop is gone, the
+    file is finished with what came); acks freed slots and the counts on stdout."""
     _op, args, kw = pickle.load(stdin)
     rec = McapRecorder(*args, **kw)
     maps = {}
     try:
         while True:
-            item = pickle.load(stdin)
+            try:
+                item = pickle.load(stdin)
+            except EOFError:  # the loop process ended without closing: finish the file all the same
+                break
             if item is None:
                 break
             op, a = item
@@ -241,8 +246,11 @@ class BackgroundRecorder:
         kw = dict(robot=robot, kind=kind, record_fields=tuple(record_fields), compression=compression,
                   extra_meta=extra_meta)
         self.path = str(path)
-        # lowest priority from the first instruction on (imports included): the loop comes first
-        boot = "import os, runpy; os.nice(19); runpy.run_module('snakevhc.app.record.writer', run_name='__main__')"
+        # lowest priority from the first instruction on (imports included): the loop comes first. A Ctrl-C or
+        # SIGTERM to the process group is the loop's to handle: the writer finishes the file when its input ends
+        boot = ("import os, runpy, signal; os.nice(19); signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+                "runpy.run_module('snakevhc.app.record.writer', run_name='__main__')")
         self._proc = subprocess.Popen([sys.executable, "-c", boot], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self._out = self._proc.stdin
         pickle.dump(("init", (self.path,), kw), self._out, protocol=5)

@@ -26,6 +26,7 @@ from snakevhc.control.paths import HINT_SIZE
 from snakevhc.sim.noise import noise_source
 
 DEFAULT_CHUNK = 10000
+SNAPSHOT_ARRAYS = ("x", "cs", "hint", "hint_true")
 
 
 @dataclass
@@ -72,6 +73,7 @@ class Simulation:
         self.hint = np.zeros(HINT_SIZE)
         self.hint_true = np.zeros(HINT_SIZE)
         self.noise = noise_source(scenario)
+        self.noise_start = 0  # the period the noise streams were (re)made at: with the scenario, their state
         self.buf = engine_buffers(self.N)
         self.status = STATUS_OK
         self.last_record = np.zeros(REC_SIZE)
@@ -107,6 +109,7 @@ class Simulation:
         if scenario.noise != old.noise or scenario.seed != old.seed:
             # fresh streams, indexed so that they start at the current period
             self.noise = noise_source(scenario, start_period=self.k)
+            self.noise_start = self.k
 
     def reset(self, scenario: Scenario | None = None) -> None:
         """Back to t = 0 with the given (or current) scenario."""
@@ -150,6 +153,28 @@ class Simulation:
         new.noise = copy.deepcopy(self.noise)
         new.buf = engine_buffers(self.N)
         return new
+
+    def snapshot(self) -> dict:
+        """The state a continuation depends on (with the scenario): plant x, compensators cs, path hints,
+        period index k, status and the period the noise streams started at. JSON-safe: arrays as lists."""
+        return {"k": self.k, "status": self.status, "noise_start": self.noise_start,
+                **{name: getattr(self, name).tolist() for name in SNAPSHOT_ARRAYS}}
+
+    @classmethod
+    def from_snapshot(cls, scenario: Scenario, snap: dict) -> Simulation:
+        """The Simulation a ``snapshot`` describes: advancing it is what the original did next, bit for bit
+        (the noise streams are remade at ``noise_start`` and drawn past the periods before ``k``)."""
+        sim = cls(scenario)
+        for name in SNAPSHOT_ARRAYS:
+            a = np.asarray(snap[name], dtype=float)
+            if a.shape != getattr(sim, name).shape:
+                raise ValueError(f"snapshot {name} has shape {a.shape}, the scenario needs {getattr(sim, name).shape}")
+            getattr(sim, name)[:] = a
+        sim.k, sim.status, sim.noise_start = int(snap["k"]), int(snap["status"]), int(snap["noise_start"])
+        if not 0 <= sim.noise_start <= sim.k:
+            raise ValueError(f"snapshot noise_start {sim.noise_start} must be in [0, k = {sim.k}]")
+        sim.noise = noise_source(scenario, start_period=sim.noise_start)
+        return sim
 
     def run(self, progress=None, chunk: int = DEFAULT_CHUNK, on_chunk=None, keep_every: int | None = 1,
             ) -> RunResult:

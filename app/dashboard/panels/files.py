@@ -1,12 +1,17 @@
-"""Files tab: the run (robot-time history) as CSV/NPZ, the scenario as TOML, load a scenario."""
+"""Files tab: a full-rate recording (start, stop, download as MCAP), the run (robot-time history) as
+CSV/NPZ, the scenario as TOML, load a scenario, pin a recording."""
 from __future__ import annotations
 
 import io
+import os
+import threading
+import time
 
 import numpy as np
 import tomllib
 
 from snakevhc.app.dashboard.observer import HIST_FIELDS
+from snakevhc.app.dashboard.recording import BusRecording, LoopRecorder, describe
 from snakevhc.app.link.params import SETTABLE
 from snakevhc.app.scenario import ScenarioError, from_dict
 
@@ -18,10 +23,33 @@ def export_columns(H):
     return [HIST_FIELDS[i] for i in keep], H[:, keep]
 
 
+MAX_DOWNLOAD_BYTES = 1 << 30  # larger recordings are left in the folder (the page names the path)
+HOLD_S = 2.0                  # after start/stop, trust its reply over the loop's (older) status this long
+
+
 class FilesPanel:
     def __init__(self, dash):
         self.dash = dash
         gui = dash.server.gui
+        local = dash.can_scale
+        self.recorder = (LoopRecorder if local else BusRecording)(dash.obs, dash.record_dir)
+        self.recorded = None         # the last finished recording's status (file, periods, ...)
+        self._rec_lock = threading.Lock()
+        self._hold = (0.0, None)     # (until, running status or None) after this page started/stopped
+        gui.add_markdown("**Recording** — full rate: every period's state, command and telemetry, every event "
+                         "and accepted parameter change with its robot time (not the page's view). "
+                         + ("The local loop records itself; `snakevhc resim FILE` reproduces it bit for bit."
+                            if local else "Recorded here from the bus, as `snakevhc record` does."))
+        self.rec_start = gui.add_button("Start recording", hint="Record from now on, until Stop recording")
+        self.rec_start.on_click(dash.safe(self.on_record_start))
+        self.rec_stop = gui.add_button("Stop recording", color="red", visible=False,
+                                       hint="Finish the file; then download it")
+        self.rec_stop.on_click(dash.safe(self.on_record_stop))
+        self.rec_md = gui.add_markdown(self._idle_text())
+        self.rec_dl = gui.add_button("Download recording (.mcap)", visible=False,
+                                     hint="The last finished recording, as written (MCAP: Foxglove, PlotJuggler, "
+                                          "snakevhc resim / replay)")
+        self.rec_dl.on_click(dash.safe(self.on_record_download))
         b = gui.add_button_group("Download run", ("CSV", "NPZ"))
         b.on_click(dash.safe(self.on_download))
         self.save_sc = gui.add_button("Save scenario (TOML)")
@@ -39,6 +67,82 @@ class FilesPanel:
                            + ("the loop's history rows." if obs.rows_source == "history" else
                               "one telemetry row per new robot time (the loop publishes no history).")
                            + " Columns the loop never filled are left out; the change log is in the NPZ.")
+
+    # ---- recordings
+    def _idle_text(self):
+        return f"Not recording. Recordings go to `{self.recorder.folder}` ({self.recorder.where})."
+
+    def on_record_start(self, ev):
+        dash = self.dash
+        with self._rec_lock:
+            r = self.recorder.start()
+        if not r.get("ok"):
+            dash.say(f"recording not started: {r.get('error')}", bad=True, client=ev.client)
+            self.refresh_recording()
+            return
+        st = r["recording"]
+        self._hold = (time.perf_counter() + HOLD_S, st)
+        self._show(st)
+        dash.say(f"recording to {st['file']}", client=ev.client)
+
+    def on_record_stop(self, ev):
+        dash = self.dash
+        with self._rec_lock:
+            r = self.recorder.stop()
+        if not r.get("ok"):
+            dash.say(f"recording not stopped: {r.get('error')}", bad=True, client=ev.client)
+            self.refresh_recording()
+            return
+        st = self.recorded = r["recording"]
+        self._hold = (time.perf_counter() + HOLD_S, None)
+        self._show(None)
+        note = "" if st.get("periods") else " — no periods: the robot did not run while recording"
+        dash.say(f"recorded {st['periods']} periods to {st['file']}{note}", client=ev.client)
+
+    def on_record_download(self, ev):
+        dash, st = self.dash, self.recorded
+        if st is None:
+            dash.say("nothing recorded yet: start and stop a recording first", bad=True, client=ev.client)
+            return
+        path = st["file"]
+        try:
+            size = os.path.getsize(path)
+            if size > MAX_DOWNLOAD_BYTES:
+                dash.say(f"{path} has {size / 1e6:.0f} MB: too large to send through the page; copy it from the "
+                         "folder", bad=True, client=ev.client)
+                return
+            with open(path, "rb") as f:
+                data = f.read()
+        except OSError as exc:
+            dash.say(f"cannot read the recording {path} (it is written by the loop process on its machine): "
+                     f"{exc.strerror or exc}", bad=True, client=ev.client)
+            return
+        ev.client.send_file_download(st["name"], data, save_immediately=True)
+        dash.say(f"sent {st['name']} ({len(data) / 1e6:.2f} MB)", client=ev.client)
+
+    def _show(self, running):
+        """Buttons and the line for a recording running (its status) or none."""
+        self.rec_start.visible = running is None
+        self.rec_stop.visible = running is not None
+        self.rec_dl.visible = running is None and self.recorded is not None
+        if running is not None:
+            text = describe(running, True)
+        elif self.recorded is not None:
+            text = describe(self.recorded, False) + f" — in `{os.path.dirname(self.recorded['file'])}`"
+        else:
+            text = self._idle_text()
+        self.dash._set_md(self.rec_md, text)
+
+    def refresh_recording(self):
+        """The line and buttons from the recorder's report (the render thread, ~2 Hz)."""
+        until, held = self._hold
+        st = held if time.perf_counter() < until else self.recorder.status()
+        self._show(st)
+
+    def close(self):
+        """Server shutdown: a recording this process writes is finished (the loop finishes its own)."""
+        if isinstance(self.recorder, BusRecording):
+            self.recorder.close()
 
     def on_download(self, ev):
         dash = self.dash

@@ -6,6 +6,10 @@ e-stop, reset [set] and divergence rules as the plant node, plus a time scale). 
 ``publish_hz``, ``history`` (rows every ``history_every`` periods in robot time) and ``status``
 (~2 Hz); serves ``params``; declares both liveliness tokens, so any observer treats it like a
 remote robot. Run it as its own process: ``python -m snakevhc.app.cli.local --listen ENDPOINT``.
+
+It records itself on request (``record`` queryable, app.record.live): every period at full rate,
+every event it acted on and every accepted parameter change at the period it took effect,
+into ``record_dir``; the status report says what is being recorded.
 """
 from __future__ import annotations
 
@@ -20,10 +24,12 @@ import numpy as np
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
 from snakevhc.app.link.robot import FAST, LocalRun, scenario_for_reset
+from snakevhc.app.record.live import ACTIONS, LiveRecording, default_dir, new_path, record_key
 from snakevhc.app.record.shadow import shadow_key, shadow_reply
 from snakevhc.app.runtime.fields import REC, telemetry_rows
 from snakevhc.app.runtime.simulation import Simulation, add_records
 from snakevhc.app.runtime.status import STATUS_OK, STATUS_TEXT
+from snakevhc.app.scenario import ScenarioError
 from snakevhc.control.metrics import StreamingMetrics
 from snakevhc.sim.sensors import measure_np
 
@@ -39,8 +45,12 @@ class LiveLoop:
     """Simulation in real time x scale, publishing and obeying over a Zenoh session."""
 
     def __init__(self, session, robot: str, scenario, scale: float = 1.0, publish_hz: float = 60.0,
-                 paused: bool = False, history_every: int = 10):
+                 paused: bool = False, history_every: int = 10, record_dir: str | None = None):
         self.keys, self.base, self.sim = wire.keys(robot), scenario, Simulation(scenario)
+        self.record_dir = record_dir or default_dir()
+        self.recording: LiveRecording | None = None
+        self._record_queries = collections.deque(maxlen=16)
+        self._accepted = []  # (changes, scenario) accepted by params, in order, for the loop's next chunk
         self.every, self.publish_dt = max(1, int(history_every)), 1.0 / max(1.0, min(float(publish_hz), 1000.0))
         self.rc, self.seq, self.hseq = LocalRun(paused, scale), 0, 0
         self._lock, self._pending, self._stop = threading.Lock(), None, threading.Event()
@@ -48,12 +58,14 @@ class LiveLoop:
         self._shadows = collections.deque(maxlen=4)  # shadow-run queries waiting for the loop's next chunk
         self.periods_run, self.compute_s = 0, 0.0
         self._new_run()
-        self.params = ParamsService(self._get_scenario, self._apply_scenario, settable=SETTABLE + ("robot",))
+        self.params = ParamsService(self._get_scenario, self._apply_scenario, settable=SETTABLE + ("robot",),
+                                    with_changes=True)
         put = session.declare_publisher
         self.pubs = {k: put(getattr(self.keys, k)) for k in ("state", "telemetry", "history", "status")}
         self.handles = [session.declare_queryable(self.keys.params, self._on_query),
                         session.declare_subscriber(self.keys.events, self._on_event),
                         session.declare_queryable(shadow_key(robot), self._on_shadow_query),
+                        session.declare_queryable(record_key(robot), self._record_queries.append),
                         session.liveliness().declare_token(self.keys.alive_plant),
                         session.liveliness().declare_token(self.keys.alive_controller), *self.pubs.values()]
 
@@ -79,29 +91,50 @@ class LiveLoop:
         with self._lock:
             return self._pending or self.base
 
-    def _apply_scenario(self, sc):
+    def _apply_scenario(self, sc, changes):
         if sc.robot.N != self.base.robot.N or sc.control_period != self.base.control_period:
             raise ValueError("robot.N and control_period apply on reset only (send a reset event with set)")
         with self._lock:
             self._pending = sc
+            self._accepted.append((changes, sc))
+
+    def _take_params(self):
+        """Install the parameter changes accepted since the last chunk, one by one, in order (recorded)."""
+        with self._lock:
+            accepted, self._accepted, self._pending = self._accepted, [], None
+        for changes, sc in accepted:
+            self.base = sc
+            self.sim.update(sc)
+            if self.recording is not None:
+                self.recording.params(changes)
 
     # ---- the loop
     def handle_event(self, ev):
+        rec = self.recording
+        head = rec.where() if rec is not None else None
         act = self.rc.event(ev)
+        refused = False
         for kind, msg in self.rc.take_notes():
             if kind == "refused":  # a bad event; e-stop and divergence are in the published flags
+                refused = True
                 say(msg)
+        name = ev.get("event")
         if act and act[0] == "reset":
-            with self._lock:  # parameters accepted just before the reset apply to the new run
-                sc, self._pending = self._pending or self.base, None
+            self._take_params()  # parameters accepted just before the reset apply to the new run
+            if rec is not None:
+                head = rec.where()
             try:
-                sc = scenario_for_reset(sc, act[1])
-            except ValueError as exc:
+                sc = scenario_for_reset(self.base, act[1])
+            except (ValueError, ScenarioError) as exc:
                 return say(f"reset refused: {exc}")
             self.base = sc
             self.sim.reset(sc)
             self.rc.reset(act[2])
             self._new_run()
+        elif name == "reset" or name == "set" or refused:
+            rec = None  # not acted on (a refused event; a set event is a plant node's, ignored here)
+        if rec is not None:
+            rec.event(name, {k: v for k, v in ev.items() if k not in ("v", "event")}, head)
         self._anchor()
 
     def _anchor(self):
@@ -113,7 +146,11 @@ class LiveLoop:
         if n <= 0:
             return 0
         t0, k0, sim = time.perf_counter(), self.sim.k, self.sim
-        rec = sim.advance(n, estop=self.rc.estop)
+        if self.recording is not None:
+            rec, ys, us = sim.advance_captured(n, estop=self.rc.estop)
+            self.recording.periods(k0, rec, ys, us, self.rc.estop)
+        else:
+            rec = sim.advance(n, estop=self.rc.estop)
         self.compute_s += time.perf_counter() - t0
         self.periods_run += len(rec)
         self.rc.advanced(len(rec))
@@ -153,6 +190,8 @@ class LiveLoop:
             self.pubs["telemetry"].put(wire.encode_telemetry(msg))
         if status:
             st = self.rc.status(sim.t, self.seq, flags, sim.scenario.robot.u_max)
+            st["recording"] = self.recording.status() if self.recording is not None else None
+            st["record_dir"] = self.record_dir
             self.pubs["status"].put(wire.encode_status(self.keys.robot, st))
 
     def run(self):
@@ -163,11 +202,9 @@ class LiveLoop:
             while self._events:
                 self.handle_event(self._events.popleft())
             self._start_shadows()
-            with self._lock:
-                pending, self._pending = self._pending, None
-            if pending is not None:
-                self.base = pending
-                self.sim.update(pending)
+            self._take_params()
+            while self._record_queries:
+                self._on_record(self._record_queries.popleft())
             T, cap = self.sim.scenario.control_period, max(1, int(CHUNK_WALL_S / max(self._cost(), 1e-7)))
             ran = self.advance(self.rc.due(self.sim.k, time.perf_counter(), T, cap))
             if self.rc.budget(1) == 0:
@@ -207,6 +244,67 @@ class LiveLoop:
         except Exception as exc:  # noqa: BLE001
             print(f"snakevhc live: shadow reply failed: {exc}", file=sys.stderr)
 
+    # ---- recordings of this loop (app.record.live), started and stopped between chunks
+    def _on_record(self, query):
+        try:
+            body = json.loads(bytes(query.payload.to_bytes()).decode()) if query.payload else {}
+            what = body.get("record") if isinstance(body, dict) else None
+            if what not in ACTIONS:
+                reply = {"ok": False, "error": f"record must be one of {', '.join(ACTIONS)}, got {what!r}"}
+            elif what == "start":
+                reply = self.start_recording()
+            elif what == "stop":
+                return self.stop_recording(lambda r: self._reply(query, r))
+            else:
+                reply = {"ok": True, "recording": self.recording.status() if self.recording else None,
+                         "record_dir": self.record_dir}
+        except Exception as exc:  # noqa: BLE001 - a bad query never stops the loop
+            reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        self._reply(query, reply)
+
+    @staticmethod
+    def _reply(query, reply):
+        try:
+            query.reply(query.key_expr, json.dumps(reply, allow_nan=False).encode())
+        except Exception as exc:  # noqa: BLE001
+            say(f"record reply failed: {exc}")
+
+    def start_recording(self) -> dict:
+        """Start recording from the next period on (refused while a recording runs)."""
+        if self.recording is not None:
+            st = self.recording.status()
+            return {"ok": False, "error": f"already recording to {st['name']} (since t = {st['t_start']:.3f} s); "
+                                          "stop it first", "recording": st}
+        try:
+            path = new_path(self.record_dir, self.keys.robot)
+            self.recording = LiveRecording(self.sim, self.keys.robot, path)
+        except (OSError, RuntimeError, ValueError) as exc:
+            return {"ok": False, "error": f"cannot record in {self.record_dir}: {exc}"}
+        say(f"recording to {path}")
+        return {"ok": True, "recording": self.recording.status()}
+
+    def stop_recording(self, done=None) -> dict | None:
+        """Stop the recording: the file is finished off the loop thread; done(reply) when it is (None: here)."""
+        rec = self.recording
+        if rec is None:
+            reply = {"ok": False, "error": "not recording: nothing to stop"}
+            return done(reply) if done else reply
+        rec.flush()
+        self.recording = None
+
+        def finish():
+            try:
+                st = rec.close()
+                say(f"recorded {st['periods']} periods to {st['file']} ({st['bytes']} bytes)")
+                reply = {"ok": True, "recording": st}
+            except Exception as exc:  # noqa: BLE001
+                reply = {"ok": False, "error": f"the recording {rec.path} did not finish: {exc}"}
+            return done(reply) if done else reply
+        if done is None:
+            return finish()
+        threading.Thread(target=finish, name="snakevhc-record-close", daemon=False).start()
+        return None
+
     def _cost(self):
         return self.compute_s / self.periods_run if self.periods_run > 100 else 2e-5
 
@@ -214,6 +312,8 @@ class LiveLoop:
         self._stop.set()
 
     def close(self):
+        if self.recording is not None:  # shutdown while recording: the file is finished, readable
+            self.stop_recording()
         for h in self.handles:
             try:
                 h.undeclare()

@@ -1,0 +1,134 @@
+"""The dashboard's local loop records itself on request: a real loop process, asked over Zenoh.
+
+Start/stop/refusals through its ``record`` queryable; a gain change, an e-stop and a reset while
+recording; the file holds every period once and ``resim`` reproduces it bit for bit from the
+mid-run start; a loop stopped while recording leaves a finished, readable file."""
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+from support.procs import ProcessGroup, exit_code, free_port, wait_for, wait_line
+
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.app.link.zenoh.session import open_session
+from snakevhc.app.record.live import record_key
+from snakevhc.app.record.reader import iter_messages, open_recording
+from snakevhc.app.record.resim import resimulate
+
+SET = ["--set", "noise.sigma_theta=0.01", "--set", "noise.sigma_p=0.002"]
+
+
+def spawn_loop(g, tmp_path, ep, name="loop"):
+    logfile = tmp_path / f"{name}.log"
+    p = subprocess.Popen([sys.executable, "-m", "snakevhc.app.cli.local", "--listen", ep, "--scale", "5", *SET,
+                          "--record-dir", str(tmp_path / "rec")], stdout=open(logfile, "w"), stderr=subprocess.STDOUT)
+    p.name, p.logfile = name, logfile
+    g.procs.append(p)
+    return p
+
+
+class Bus:
+    def __init__(self, ep):
+        self.s = open_session("peer", listen=[], connect=[ep])
+        self.keys = wire.keys("sim")
+        self.pub = self.s.declare_publisher(self.keys.events)
+        self.t = None
+        self.sub = self.s.declare_subscriber(self.keys.state, self._on_state)
+
+    def _on_state(self, sample):
+        self.t = wire.decode_state(sample.payload.to_bytes()).t
+
+    def record(self, what):
+        return request(self.s, record_key("sim"), {"record": what}, timeout=30)
+
+    def event(self, name, **kw):
+        self.pub.put(wire.encode_event(name, **kw))
+
+    def close(self):
+        self.s.close()
+
+
+def check_periods(path):
+    """Every period once: n = 0, 1, ...; k consecutive within a run, t = k T; state/cmd/telemetry agree."""
+    msgs = {c: list(iter_messages(path, c)) for c in ("state", "cmd", "telemetry")}
+    n = len(msgs["telemetry"])
+    assert n > 0 and len(msgs["state"]) == len(msgs["cmd"]) == n
+    for c, ms in msgs.items():
+        assert [m["n"] for m in ms] == list(range(n)), c
+    k = np.array([m["k"] for m in msgs["telemetry"]])
+    t = np.array([m["t"] for m in msgs["telemetry"]])
+    assert np.all((np.diff(k) == 1) | (k[1:] == 0))  # one period apart, or back to k = 0 at a reset
+    assert np.array_equal(t, k * 1e-3)
+    for c in ("state", "cmd"):
+        assert [m["k"] for m in msgs[c]] == k.tolist(), c
+    return n, k
+
+
+def test_the_local_loop_records_itself_and_resim_reproduces_it(tmp_path):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    g = ProcessGroup(tmp_path)
+    bus = None
+    try:
+        loop = spawn_loop(g, tmp_path, ep)
+        bus = Bus(ep)
+        wait_for(lambda: bus.t is not None and bus.t > 0.5, 120, "the loop running")
+        r = bus.record("stop")
+        assert not r["ok"] and "not recording" in r["error"]
+        r = bus.record("start")
+        assert r["ok"], r
+        path = r["recording"]["file"]
+        assert path.startswith(str(tmp_path / "rec")) and "snakevhc-sim-" in path
+        again = bus.record("start")
+        assert not again["ok"] and "already recording" in again["error"]
+        time.sleep(0.5)
+        ch = request(bus.s, bus.keys.params, {"set": {"gains.K_tran": 1.0}}, timeout=10)
+        assert ch["ok"], ch
+        bus.event("change", n=1, who="test", t_robot=bus.t, label="K_tran 0.6 → 1", kind="edit",
+                  old={"gains.K_tran": 0.6}, new={"gains.K_tran": 1.0})
+        time.sleep(0.4)
+        bus.event("estop")
+        time.sleep(0.3)
+        bus.event("reset", set={"gains.K_tran": 0.8})
+        time.sleep(0.5)
+        st = bus.record("status")
+        assert st["ok"] and st["recording"]["file"] == path and st["recording"]["resets"] == 1
+        r = bus.record("stop")
+        assert r["ok"], r
+        assert r["recording"]["bytes"] > 0
+        rec = open_recording(path)
+        assert {"state", "cmd", "telemetry", "events", "params", "scenario", "start"} <= set(rec.channels)
+        n, k = check_periods(path)
+        assert r["recording"]["periods"] == n and k[0] > 0  # it started mid-run
+        params = list(iter_messages(path, "params"))
+        assert [m["set"] for m in params] == [{"gains.K_tran": 1.0}]
+        events = {m["event"]: m for m in iter_messages(path, "events")}
+        assert {"change", "estop", "reset"} <= set(events)
+        assert events["reset"]["fields"]["set"] == {"gains.K_tran": 0.8}
+        assert events["change"]["fields"]["label"] == "K_tran 0.6 → 1"
+        cmds = list(iter_messages(path, "cmd"))
+        n_e, n_r = events["estop"]["n"], events["reset"]["n"]
+        assert all(m["estop"] and m["u"] == [0.0] * len(m["u"]) for m in cmds[n_e:n_r])
+        assert not cmds[n_r]["estop"] and k[n_r] == 0
+        rep = resimulate(path)
+        assert rep.ok, rep.message
+        assert rep.periods == n
+
+        # the loop stopped (SIGTERM) while recording: the file is finished and readable
+        r = bus.record("start")
+        assert r["ok"], r
+        path2 = r["recording"]["file"]
+        assert path2 != path
+        time.sleep(0.5)
+        loop.send_signal(signal.SIGTERM)
+        assert exit_code(loop, 30) == 0
+        check_periods(path2)
+        assert open_recording(path2).meta["periods"] == str(len(list(iter_messages(path2, "telemetry"))))
+        assert resimulate(path2).ok
+        wait_line(loop, "recorded", 1)
+    finally:
+        if bus is not None:
+            bus.close()
+        g.close()
