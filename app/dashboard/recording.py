@@ -83,8 +83,8 @@ class BusRecording:
             rec, self.rec = self.rec, None
             if rec is None:
                 return {"ok": False, "error": "not recording: nothing to stop"}
-            st = self._status(rec)
             out = rec.close()
+            st = self._status(rec)
         st["messages"] = sum(out["counts"].values())
         st["bytes"] = os.path.getsize(self.path)
         if out["bad"]:

@@ -1,5 +1,6 @@
 """Tuning with evidence in a real browser: pin a run and see it beside the current one after a gain change;
-a shadow run's prediction overlaid before it is applied, and the applied run passing through it.
+a shadow run's prediction overlaid before it is applied, and the applied run passing through it; a full-rate
+recording started and stopped in the Files tab, downloaded, read back and re-simulated bit for bit.
 
 Debian's chromium driven by Playwright, a real `snakevhc serve` with its loop process, real Zenoh.
 The charts are read through viser's uPlot testpoints; the loop through the same Zenoh keys any observer uses."""
@@ -60,8 +61,8 @@ class Probe:
 
 
 @pytest.fixture(scope="module")
-def served():
-    srv = Served(scale=20)
+def served(tmp_path_factory):
+    srv = Served("--record-dir", str(tmp_path_factory.mktemp("recordings")), scale=20)
     probe = None
     try:
         srv.__enter__()
@@ -198,6 +199,66 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
     page.get_by_role("button", name="Discard prediction", exact=True).click()
     _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "the prediction discarded")
     assert np.isfinite(t_pause)
+
+
+def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(served, page, tmp_path):
+    from snakevhc.app.record.reader import iter_messages, open_recording
+    from snakevhc.app.record.resim import resimulate
+    _, probe = served
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Play", exact=True).first.click()  # the earlier test left it paused
+    probe.wait(lambda: not probe.state.flags & wire.PAUSED, 15, "the loop running")
+    page.get_by_role("tab", name="Files").click()
+    page.get_by_role("button", name="Stop recording").wait_for(state="hidden", timeout=5_000)
+    page.get_by_role("button", name="Start recording").click()
+    page.get_by_text(re.compile(r"● recording snakevhc-sim-\d{8}-\d{6}(-\d+)?\.mcap")).first.wait_for(
+        timeout=20_000)
+    t_start = probe.state.t
+    new = 0.7 if probe.params().get("gains", {}).get("K_tran") != 0.7 else 0.75
+    page.get_by_role("tab", name="Gains").click()
+    _fill(page, "K_tran [1/s]", new)
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == new, 15, f"K_tran = {new} applied")
+    probe.wait(lambda: probe.state.t > t_start + 2.0, 30, "two more seconds of robot time")
+    page.get_by_role("tab", name="Files").click()
+    page.get_by_role("button", name="Stop recording").click()
+    line = page.get_by_text(re.compile(r"^recorded snakevhc-sim-.*periods")).first
+    line.wait_for(timeout=30_000)
+    shown = int(re.search(r"(\d+) periods", line.inner_text()).group(1))
+    with page.expect_download(timeout=30_000) as dl:
+        page.get_by_role("button", name="Download recording (.mcap)").click()
+    got = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(got)
+    assert got.name.startswith("snakevhc-sim-") and got.suffix == ".mcap"
+    rec = open_recording(got)
+    assert rec.kind == "simulation" and rec.robot == "sim"
+    schemas = {name: c.schema_name for name, c in rec.channels.items()}
+    assert schemas == {"scenario": "snakevhc.Scenario", "start": "snakevhc.Start", "state": "snakevhc.State",
+                       "cmd": "snakevhc.Command", "telemetry": "snakevhc.Record", "params": "snakevhc.Params",
+                       "events": "snakevhc.Event"}
+    assert all(c.encoding == "json" and c.topic == f"/snakevhc/sim/{n}" for n, c in rec.channels.items())
+    # every period between start and stop once: consecutive robot periods, one control period apart
+    start = next(iter_messages(got, "start"))
+    n = rec.count("telemetry")
+    assert n == shown == rec.count("state") == rec.count("cmd") == int(rec.meta["periods"])
+    assert n > 2000  # > 2 s of robot time at 1 kHz (the page's view is ~60 Hz)
+    for name in ("state", "cmd", "telemetry"):
+        ms = list(iter_messages(got, name))
+        assert [m["n"] for m in ms] == list(range(n)), name
+        assert [m["k"] for m in ms] == list(range(start["k"], start["k"] + n)), name
+        assert [m["t"] for m in ms] == [k * 1e-3 for k in range(start["k"], start["k"] + n)], name
+    assert start["t"] == pytest.approx(t_start, abs=1.0)
+    # the gain change at the period it took effect, and the page's change-log entry with its robot time
+    params = list(iter_messages(got, "params"))
+    assert [p["set"] for p in params] == [{"gains.K_tran": new}]
+    assert params[0]["t"] == params[0]["k"] * 1e-3 and start["k"] < params[0]["k"] < start["k"] + n
+    changes = [e for e in iter_messages(got, "events") if e["event"] == "change"]
+    assert len(changes) == 1 and changes[0]["fields"]["new"] == {"gains.K_tran": new}
+    assert changes[0]["t"] >= params[0]["t"] and math.isfinite(changes[0]["fields"]["t_robot"])
+    rep = resimulate(got)
+    assert rep.ok, rep.message
+    assert rep.periods == n
+    # the page is ready for the next recording
+    page.get_by_role("button", name="Start recording").wait_for(timeout=5_000)
 
 
 def _recording(path):

@@ -132,3 +132,41 @@ def test_the_local_loop_records_itself_and_resim_reproduces_it(tmp_path):
         if bus is not None:
             bus.close()
         g.close()
+
+
+def test_a_page_records_a_robot_it_sees_only_on_the_bus(tmp_path):
+    """Nodes modes and attached robots: the dashboard process records from the bus (Files panel's backend)."""
+    from snakevhc.app.dashboard.observer import Observer
+    from snakevhc.app.dashboard.recording import BusRecording
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    g = ProcessGroup(tmp_path)
+    s = obs = None
+    try:
+        g.spawn("plant", "plant", "paper-circle", "--no-torque-limit", *SET, "--lockstep", "--listen", ep)
+        s = open_session("peer", listen=[], connect=[ep])
+        obs = Observer(s, "sim")
+        rec = BusRecording(obs, str(tmp_path / "rec"))
+        assert "not recording" in rec.stop()["error"]
+        r = rec.start()
+        assert r["ok"], r
+        assert "already recording" in rec.start()["error"]
+        g.spawn("controller", "controller", "paper-circle", *SET, "--connect", ep)
+        wait_for(lambda: (rec.status()["t_now"] or 0) > 1.0, 120, "a second of robot time recorded")
+        ch = request(s, wire.keys("sim").params, {"set": {"gains.K_tran": 0.9}}, timeout=10)
+        assert ch["ok"], ch
+        time.sleep(1.5)  # the recorder polls params every 0.5 s
+        r = rec.stop()
+        assert r["ok"], r
+        assert rec.status() is None and "not recording" in rec.stop()["error"]
+        path = r["recording"]["file"]
+        got = open_recording(path)
+        assert got.kind == "bus" and got.count("state") == r["recording"]["periods"] > 1000
+        seqs = [m["seq"] for m in iter_messages(path, "state")]
+        assert sorted(set(seqs)) == list(range(seqs[0], seqs[0] + len(set(seqs))))  # no state missing
+        assert {"gains.K_tran": 0.9}.items() <= next(iter_messages(path, "params"))["set"].items()
+    finally:
+        if obs is not None:
+            obs.close()
+        if s is not None:
+            s.close()
+        g.close()
