@@ -205,8 +205,9 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     from snakevhc.app.record.reader import iter_messages, open_recording
     from snakevhc.app.record.resim import resimulate
     _, probe = served
-    page.get_by_role("tab", name="Sim").click()
-    page.get_by_role("button", name="Play", exact=True).first.click()  # the earlier test left it paused
+    # running at 1x (the earlier test left it paused): a file of seconds, not minutes, of robot time however
+    # slowly a loaded machine clicks
+    probe.session.put(probe.keys.events, wire.encode_event("resume", scale=1.0))
     probe.wait(lambda: not probe.state.flags & wire.PAUSED, 15, "the loop running")
     page.get_by_role("tab", name="Files").click()
     page.get_by_role("button", name="Stop recording").wait_for(state="hidden", timeout=5_000)
@@ -224,7 +225,7 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     line = page.get_by_text(re.compile(r"^recorded snakevhc-sim-.*periods")).first
     line.wait_for(timeout=30_000)
     shown = int(re.search(r"(\d+) periods", line.inner_text()).group(1))
-    with page.expect_download(timeout=30_000) as dl:
+    with page.expect_download(timeout=60_000) as dl:
         page.get_by_role("button", name="Download recording (.mcap)").click()
     got = tmp_path / dl.value.suggested_filename
     dl.value.save_as(got)
@@ -259,6 +260,7 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     assert rep.periods == n
     # the page is ready for the next recording
     page.get_by_role("button", name="Start recording").wait_for(timeout=5_000)
+    probe.session.put(probe.keys.events, wire.encode_event("resume", scale=20.0))
 
 
 def _recording(path):

@@ -23,7 +23,7 @@ def export_columns(H):
     return [HIST_FIELDS[i] for i in keep], H[:, keep]
 
 
-MAX_DOWNLOAD_BYTES = 1 << 30  # larger recordings are left in the folder (the page names the path)
+MAX_DOWNLOAD_BYTES = 512 << 20  # larger recordings are left in the folder (the page names the path)
 HOLD_S = 2.0                  # after start/stop, trust its reply over the loop's (older) status this long
 
 
