@@ -205,28 +205,39 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     from snakevhc.app.record.reader import iter_messages, open_recording
     from snakevhc.app.record.resim import resimulate
     _, probe = served
-    # running at 1x (the earlier test left it paused): a file of seconds, not minutes, of robot time however
-    # slowly a loaded machine clicks
-    probe.session.put(probe.keys.events, wire.encode_event("resume", scale=1.0))
-    probe.wait(lambda: not probe.state.flags & wire.PAUSED, 15, "the loop running")
+    page.set_default_timeout(90_000)  # a loaded 2-core machine may take that long to answer a click
+    # paused, then stepped from the test: the recording holds a known number of periods however slowly the
+    # machine clicks (the page's own Pause/Step are tested elsewhere)
+    probe.session.put(probe.keys.events, wire.encode_event("pause"))
+    probe.wait(lambda: probe.state.flags & wire.PAUSED, 15, "the loop paused")
     page.get_by_role("tab", name="Files").click()
     page.get_by_role("button", name="Stop recording").wait_for(state="hidden", timeout=5_000)
     page.get_by_role("button", name="Start recording").click()
-    page.get_by_text(re.compile(r"● recording snakevhc-sim-\d{8}-\d{6}(-\d+)?\.mcap")).first.wait_for(
-        timeout=20_000)
-    t_start = probe.state.t
+    page.get_by_text(re.compile(r"● recording snakevhc-sim-\d{8}-\d{6}(-\d+)?\.mcap")).first.wait_for()
+    t0 = probe.state.t
+
+    def step(n, t_end):
+        probe.session.put(probe.keys.events, wire.encode_event("step", n=n))
+        probe.wait(lambda: probe.state.t >= t_end - 1e-9 and probe.state.flags & wire.PAUSED, 60,
+                   f"{n} periods stepped")
+
+    step(500, t0 + 0.5)
     new = 0.7 if probe.params().get("gains", {}).get("K_tran") != 0.7 else 0.75
     page.get_by_role("tab", name="Gains").click()
     _fill(page, "K_tran [1/s]", new)
-    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == new, 15, f"K_tran = {new} applied")
-    probe.wait(lambda: probe.state.t > t_start + 2.0, 30, "two more seconds of robot time")
+    probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == new, 30, f"K_tran = {new} applied")
+    step(1000, t0 + 1.5)
     page.get_by_role("tab", name="Files").click()
     page.get_by_role("button", name="Stop recording").click()
     line = page.get_by_text(re.compile(r"^recorded snakevhc-sim-.*periods")).first
-    line.wait_for(timeout=30_000)
+    line.wait_for()
     shown = int(re.search(r"(\d+) periods", line.inner_text()).group(1))
-    with page.expect_download(timeout=60_000) as dl:
-        page.get_by_role("button", name="Download recording (.mcap)").click()
+    try:
+        with page.expect_download(timeout=90_000) as dl:
+            page.get_by_role("button", name="Download recording (.mcap)").click()
+    except Exception:
+        print("".join(served[0].lines[-60:]))
+        raise
     got = tmp_path / dl.value.suggested_filename
     dl.value.save_as(got)
     assert got.name.startswith("snakevhc-sim-") and got.suffix == ".mcap"
@@ -240,18 +251,17 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     # every period between start and stop once: consecutive robot periods, one control period apart
     start = next(iter_messages(got, "start"))
     n = rec.count("telemetry")
-    assert n == shown == rec.count("state") == rec.count("cmd") == int(rec.meta["periods"])
-    assert n > 2000  # > 2 s of robot time at 1 kHz (the page's view is ~60 Hz)
+    assert n == shown == rec.count("state") == rec.count("cmd") == int(rec.meta["periods"]) == 1500
     for name in ("state", "cmd", "telemetry"):
         ms = list(iter_messages(got, name))
         assert [m["n"] for m in ms] == list(range(n)), name
         assert [m["k"] for m in ms] == list(range(start["k"], start["k"] + n)), name
         assert [m["t"] for m in ms] == [k * 1e-3 for k in range(start["k"], start["k"] + n)], name
-    assert start["t"] == pytest.approx(t_start, abs=1.0)
+    assert start["t"] == pytest.approx(t0, abs=1e-9)
     # the gain change at the period it took effect, and the page's change-log entry with its robot time
     params = list(iter_messages(got, "params"))
     assert [p["set"] for p in params] == [{"gains.K_tran": new}]
-    assert params[0]["t"] == params[0]["k"] * 1e-3 and start["k"] < params[0]["k"] < start["k"] + n
+    assert params[0]["n"] == 500 and params[0]["k"] == start["k"] + 500 and params[0]["t"] == params[0]["k"] * 1e-3
     changes = [e for e in iter_messages(got, "events") if e["event"] == "change"]
     assert len(changes) == 1 and changes[0]["fields"]["new"] == {"gains.K_tran": new}
     assert changes[0]["t"] >= params[0]["t"] and math.isfinite(changes[0]["fields"]["t_robot"])
@@ -261,6 +271,7 @@ def test_a_recording_from_the_files_tab_holds_every_period_and_the_gain_change(s
     # the page is ready for the next recording
     page.get_by_role("button", name="Start recording").wait_for(timeout=5_000)
     probe.session.put(probe.keys.events, wire.encode_event("resume", scale=20.0))
+    page.set_default_timeout(30_000)
 
 
 def _recording(path):
