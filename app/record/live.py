@@ -25,6 +25,7 @@ from snakevhc.app.runtime.fields import RECORD_FIELDS
 
 FLUSH_ROWS = 2000      # periods handed to the writer at once (at most)
 FLUSH_S = 0.25         # ... or this often [s wall time]
+SLOTS = 16             # batches the writer may lag behind before the loop waits (its start-up: ~1 s)
 ACTIONS = ("start", "stop", "status")
 
 
@@ -58,10 +59,10 @@ class LiveRecording:
 
     def __init__(self, sim, robot: str, path: str, background: bool = True, compression: str = "zstd"):
         from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
-        cls = BackgroundRecorder if background else McapRecorder
+        cls, more = (BackgroundRecorder, {"slots": SLOTS}) if background else (McapRecorder, {})
         self.path, self.robot = path, robot
         self.wall0 = time.time()
-        self.writer = cls(path, robot=robot, record_fields=RECORD_FIELDS, compression=compression,
+        self.writer = cls(path, robot=robot, record_fields=RECORD_FIELDS, compression=compression, **more,
                           extra_meta={"control_period": repr(sim.scenario.control_period),
                                       "scenario": sim.scenario.name, "source": "live loop",
                                       "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat()})

@@ -148,10 +148,11 @@ class LiveLoop:
         t0, k0, sim = time.perf_counter(), self.sim.k, self.sim
         if self.recording is not None:
             rec, ys, us = sim.advance_captured(n, estop=self.rc.estop)
+            self.compute_s += time.perf_counter() - t0
             self.recording.periods(k0, rec, ys, us, self.rc.estop)
         else:
             rec = sim.advance(n, estop=self.rc.estop)
-        self.compute_s += time.perf_counter() - t0
+            self.compute_s += time.perf_counter() - t0
         self.periods_run += len(rec)
         self.rc.advanced(len(rec))
         if len(rec):
