@@ -300,7 +300,8 @@ class McapRecorder:
                   "telemetry": ("snakevhc.Record", lambda: schema.record_schema(self.record_fields)),
                   "events": ("snakevhc.Event", schema.event_schema),
                   "params": ("snakevhc.Params", schema.params_schema),
-                  "scenario": ("snakevhc.Scenario", schema.scenario_schema)}
+                  "scenario": ("snakevhc.Scenario", schema.scenario_schema),
+                  "start": ("snakevhc.Start", schema.start_schema)}
         title, make = makers[name]
         return self.channel(name, title, make())
 
