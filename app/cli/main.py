@@ -29,10 +29,11 @@ BENCH_TARGETS = {
     "paths": "snakevhc.app.bench.paths",
     "sweep": "snakevhc.app.bench.sweep",
     "record": "snakevhc.app.bench.record",
+    "soak": "snakevhc.app.bench.soak",
 }
 # bench target -> (module it needs, how to get it)
-BENCH_NEEDS = {"dashboard": ("playwright", "pip install 'snakevhc[bench]' and Debian's chromium "
-                                           "(apt-get install chromium)")}
+BENCH_NEEDS = {t: ("playwright", "pip install 'snakevhc[bench]' and Debian's chromium (apt-get install chromium)")
+               for t in ("dashboard", "soak")}
 
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -75,10 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--duration", type=v.duration, default=None, help="override the 600 s run length")
     rep.add_argument("--json", action="store_true", help="print one JSON object (null where a value is infinite)")
 
-    bench = sub.add_parser("bench", help="benchmarks: core (default), paths, zenoh, dashboard")
+    bench = sub.add_parser("bench", help="benchmarks: core (default), paths, zenoh, dashboard, soak, ...")
     bench.add_argument("target", nargs="?", default="core", choices=sorted(BENCH_TARGETS))
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (for smoke tests)")
+    from snakevhc.app.bench.soak import add_args as add_soak_args
+    add_soak_args(bench)
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
