@@ -23,6 +23,7 @@ import sys
 import time
 
 MB = 1024 * 1024
+SETUP_S = 900  # the longest wait for each start-up step (a cold kernel cache and load 20+ on 2 cores take minutes)
 LOOP_MODULE = "snakevhc.app.cli.local"
 
 
@@ -64,7 +65,7 @@ def _cpu(p) -> float:
     return t.user + t.system
 
 
-def _loop_process(serve_proc, timeout: float = 120.0):
+def _loop_process(serve_proc, timeout: float = SETUP_S):
     """The live-loop child of the served process (started once kernels are warm)."""
     t_end = time.time() + timeout
     while time.time() < t_end:
@@ -100,8 +101,8 @@ def _open_page(pw, url):
     from snakevhc.app.dashboard.panels.plots import WINDOWS
     browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
     page = browser.new_page(viewport={"width": 1100, "height": 760})
-    page.goto(url)
-    page.get_by_text("linked").first.wait_for(timeout=180_000)
+    page.goto(url, timeout=SETUP_S * 1000)
+    page.get_by_text("linked").first.wait_for(timeout=SETUP_S * 1000)
     page.get_by_role("tab", name="Plots").click()
     longest = max(WINDOWS, key=WINDOWS.get)
     _select(page, "Window", longest)
@@ -236,7 +237,8 @@ def bench_main(args) -> dict:
                 json.dump(out, f, indent=1)
             os.replace(tmp, out_path)
 
-    srv = Served(scale=scale, timeout=300).__enter__()
+    log("starting snakevhc serve")
+    srv = Served(scale=scale, timeout=SETUP_S).__enter__()
     session = pw_ctx = browser = page = None
     try:
         me = psutil.Process()
@@ -245,15 +247,19 @@ def bench_main(args) -> dict:
         out.update(url=srv.url, dashboard_pid=dash.pid, loop_pid=loop.pid)
         session = open_session("peer", listen=[], connect=[srv.endpoint])
         clock = _StateClock(session)
-        t_end = time.time() + 120
+        log(f"served at {srv.url}; loop pid {loop.pid}; waiting for its first state")
+        t_end = time.time() + SETUP_S
         while clock.read()[0] is None:
             if time.time() > t_end:
-                raise RuntimeError("no state from the live loop within 120 s")
+                raise RuntimeError(f"no state from the live loop within {SETUP_S} s")
+            if srv.proc.poll() is not None or not loop.is_running():
+                raise RuntimeError("the served process or its loop exited:\n" + "".join(srv.lines[-40:]))
             time.sleep(0.2)
         # the scale asked for, by the events key as the page sends it (the served process started with it too)
         session.put(wire.keys("sim").events, wire.encode_event("resume", scale=scale))
         if use_browser:
             from playwright.sync_api import sync_playwright
+            log("state received; attaching chromium (Plots tab)")
             pw_ctx = sync_playwright().start()
             browser, page, out["window"] = _open_page(pw_ctx, srv.url)
         time.sleep(2.0)
@@ -302,6 +308,9 @@ def bench_main(args) -> dict:
     except _Stop as exc:
         out["stopped"] = str(exc)
         log(f"stopped: {exc}; {''.join(srv.lines[-20:]) if 'exited' in str(exc) else ''}")
+    except Exception:
+        log("failed; the served process's last output:\n" + "".join(srv.lines[-40:]))
+        raise
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
