@@ -90,9 +90,17 @@ def _chromium_rss(me) -> float:
     return tot / MB
 
 
-def _select(page, label, option) -> None:
-    page.get_by_label(label).click()
-    page.get_by_role("option", name=option).click()
+def _select(page, label, option, tries: int = 5) -> None:
+    """Pick a dropdown option (retried: on a loaded machine the list may close before it settles)."""
+    for i in range(tries):
+        try:
+            page.get_by_label(label).click()
+            page.get_by_role("option", name=option).click(timeout=60_000)
+            return
+        except Exception:
+            if i == tries - 1:
+                raise
+            page.keyboard.press("Escape")
 
 
 def _open_page(pw, url):
@@ -101,6 +109,7 @@ def _open_page(pw, url):
     from snakevhc.app.dashboard.panels.plots import WINDOWS
     browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
     page = browser.new_page(viewport={"width": 1100, "height": 760})
+    page.set_default_timeout(SETUP_S * 1000)
     page.goto(url, timeout=SETUP_S * 1000)
     page.get_by_text("linked").first.wait_for(timeout=SETUP_S * 1000)
     page.get_by_role("tab", name="Plots").click()
