@@ -10,6 +10,9 @@ key over Zenoh), the sim speed over the interval two ways (robot-s per wall-s, a
 CPU-s of the loop process, which other load on a shared machine barely moves) and the load
 average. The verdicts compare the end of the run with its first minute (targets: loop RSS
 ratio <= 1.10, speed within 10%) and give each process's growth rate over the second half.
+On a shared machine the load moves the speed by more than 10% from one interval to the next
+(per CPU-s too: time slices, caches), so the speed's trend is also given at constant load: a
+least-squares fit of the speed on time and the 1-minute load average over all samples.
 If the served process or its loop dies, the bench says so and stops with what it has.
 """
 from __future__ import annotations
@@ -127,6 +130,21 @@ def _slope_mb_per_h(samples, key, t_from) -> float:
     return float(np.polyfit(x / 3600.0, y, 1)[0])
 
 
+def load_adjusted_trend(samples, key="speed_cpu_x"):
+    """(trend, standard error) of a speed in %/h of its mean at constant load: the least-squares fit
+    speed = a + b t + c load1 over the samples (a shared machine's load moves the speed more than time does)."""
+    import numpy as np
+    pts = [(s["wall_s"] / 3600.0, s["load1"], s[key]) for s in samples if math.isfinite(s.get(key, math.nan))]
+    if len(pts) < 6:
+        return math.nan, math.nan
+    t, load, y = np.array(pts).T
+    A = np.c_[np.ones_like(t), t, load]
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    r = y - A @ coef
+    cov = (r @ r) / (len(y) - 3) * np.linalg.pinv(A.T @ A)
+    return float(100 * coef[1] / y.mean()), float(100 * math.sqrt(max(cov[1, 1], 0.0)) / y.mean())
+
+
 def _at(samples, t):
     """The sample nearest to wall time t."""
     return min(samples, key=lambda s: abs(s["wall_s"] - t))
@@ -161,10 +179,18 @@ def verdicts(samples, minute: float = 60.0) -> dict:
     }
     for k in ("loop", "dash", "chromium"):
         v[f"{k}_growth_mb_per_h_second_half"] = _slope_mb_per_h(samples, f"{k}_rss_mb", half)
+    for k, name in (("speed_cpu_x", "cpu"), ("speed_wall_x", "wall")):
+        tr, se = load_adjusted_trend(samples, k)
+        v[f"speed_{name}_trend_pct_per_h"], v[f"speed_{name}_trend_se_pct_per_h"] = tr, se
+        v[f"speed_{name}_change_over_run_pct"] = tr * span_hours(samples)
     v["loop_rss_ok"] = v["loop_rss_ratio"] <= 1.10
     v["speed_wall_ok"] = abs(v["speed_wall_ratio"] - 1) <= 0.10
     v["speed_cpu_ok"] = abs(v["speed_cpu_ratio"] - 1) <= 0.10
     return v
+
+
+def span_hours(samples) -> float:
+    return (samples[-1]["wall_s"] - samples[0]["wall_s"]) / 3600.0
 
 
 def _fmt_row(s) -> str:
@@ -200,6 +226,10 @@ def print_report(out) -> None:
           f"last minute: ratio {v['speed_wall_ratio']:.3f} (target within 10%) {ok(v['speed_wall_ok'])}")
     print(f"  speed, robot-s per loop CPU-s: {v['speed_cpu_1min_x']:.1f}x -> {v['speed_cpu_end_x']:.1f}x: "
           f"ratio {v['speed_cpu_ratio']:.3f} (target within 10%) {ok(v['speed_cpu_ok'])}")
+    for name, what in (("cpu", "per loop CPU-s"), ("wall", "per wall-s")):
+        print(f"  speed {what} at constant load (fit on time and load1): {v[f'speed_{name}_trend_pct_per_h']:+.1f} "
+              f"± {v[f'speed_{name}_trend_se_pct_per_h']:.1f} %/h = {v[f'speed_{name}_change_over_run_pct']:+.1f}% "
+              "over the run")
     print(f"  dashboard RSS: {v['dashboard_rss_1min_mb']:.1f} MB at 1 min, {v['dashboard_rss_end_mb']:.1f} MB "
           f"at the end, max {v['dashboard_rss_max_mb']:.1f} MB; chromium total max {v['chromium_rss_max_mb']:.1f} MB")
     print(f"  growth over the second half [MB/h]: loop {v['loop_growth_mb_per_h_second_half']:+.1f}, "
