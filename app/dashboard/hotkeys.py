@@ -8,7 +8,7 @@ callbacks. It waits 150 ms before pressing: viser throttles client messages to o
 """
 from __future__ import annotations
 
-import html
+from snakevhc.app.dashboard.pagejs import script_element
 
 APPLY = "Apply (Enter)"
 REVERT = "Revert (Esc)"
@@ -42,5 +42,4 @@ if (!window.__snakevhc) {
 
 def script_html() -> str:
     """An invisible element whose error handler installs the script (once per page)."""
-    js = html.escape(_JS, quote=True)
-    return f'<img alt="" style="display:none" src="data:image/png;base64,AA==" onerror="{js}">'
+    return script_element(_JS)
