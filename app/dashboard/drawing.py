@@ -11,6 +11,11 @@ from snakevhc.control.paths.validation import validate_points
 MIN_GAP = 1e-3  # [m] a click this close to the last point repeats it (a double click is two clicks)
 
 
+def mm(v: float) -> str:
+    """A coordinate in metres to the millimetre, never "-0.000"."""
+    return f"{round(float(v), 3) + 0.0:.3f}"
+
+
 def ground_hit(origin, direction):
     """The point where a click ray meets the ground z = 0, or None if it never does."""
     o = np.asarray(origin, float)

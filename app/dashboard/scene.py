@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 
+from snakevhc.app.dashboard.drawing import mm
 from snakevhc.sim.state import link_positions
 
 TRAIL_MAX = 4000
@@ -143,10 +144,10 @@ class SnakeScene:
             self.preview_h = s.add_line_segments("/draw/preview", segments(preview.sample(600), 0.025),
                                                  (255, 140, 0), thickness=0.035)
 
-    def drawing_aids(self, on: bool, last=None):
-        """Axis labels every 2 m, a 1 m scale bar and the last point's coordinates while drawing.
-
-        (viser reports clicks but not pointer motion, so coordinates are shown for clicks.)"""
+    def drawing_aids(self, on: bool, points=()):
+        """Axis labels every 2 m, a 1 m scale bar, and each drawn point's number (the newest one
+        with its coordinates in mm) while drawing; the page script adds the pointer's coordinates
+        and a scale bar that follows the zoom (:mod:`snakevhc.app.dashboard.cursor`)."""
         for h in self.aids:
             h.remove()
         self.aids = []
@@ -159,6 +160,7 @@ class SnakeScene:
         bar = np.array([[[4.5, -5.5, 0.03], [5.5, -5.5, 0.03]]], np.float32)
         self.aids.append(s.add_line_segments("/aids/bar", bar, (0, 0, 0), thickness=0.05))
         self.aids.append(s.add_label("/aids/bar_label", "1 m", position=(5.0, -5.3, 0.03)))
-        if last is not None:
-            self.aids.append(s.add_label("/aids/last", f"({last[0]:.2f}, {last[1]:.2f}) m",
-                                         position=(last[0], last[1] + 0.2, 0.05)))
+        n = len(points)
+        for k, (x, y) in enumerate(points, start=1):
+            text = f"{k}: ({mm(x)}, {mm(y)}) m" if k == n else str(k)
+            self.aids.append(s.add_label(f"/aids/point{k}", text, position=(x + 0.1, y + 0.1, 0.05)))

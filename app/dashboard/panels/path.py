@@ -5,7 +5,7 @@ import threading
 
 import numpy as np
 
-from snakevhc.app.dashboard.drawing import DrawState, ground_hit
+from snakevhc.app.dashboard.drawing import DrawState, ground_hit, mm
 
 PRESETS = {
     "paper circle (R = 2 m)": {"kind": "circle", "radius": 2.0, "center": [0.0, 0.0]},
@@ -27,7 +27,9 @@ class PathPanel:
         gui = dash.server.gui
         self.preset = gui.add_dropdown("Preset", ("(choose)",) + tuple(PRESETS), initial_value="(choose)")
         self.preset.on_update(dash.safe(self.on_preset))
-        self.draw_mode = gui.add_checkbox("Draw mode", False, hint="Click points on the ground, then Finish")
+        self.draw_mode = gui.add_checkbox("Draw mode", False,
+                                          hint="Click points on the ground (kept where clicked, no snapping; "
+                                               "the pointer's coordinates show beside it), then Finish")
         self.draw_mode.on_update(dash.safe(lambda ev: self.redraw()))
         g1 = gui.add_button_group("Draw", ("Undo", "Clear", "Reverse"))
         g1.on_click(dash.safe(self.on_edit))
@@ -36,6 +38,7 @@ class PathPanel:
         self.apply_path = gui.add_button("Apply drawn path", disabled=True)
         self.apply_path.on_click(dash.safe(self.on_apply))
         self.md = gui.add_markdown("Draw mode off.")
+        self.points_md = gui.add_markdown("", visible=False)
         dash.server.scene.on_click()(dash.safe(self.on_click))
 
     def on_preset(self, ev):
@@ -98,7 +101,15 @@ class PathPanel:
         scene = self.dash.scene
         scene.draw_points(P, prev)
         on = bool(self.draw_mode.value)
-        scene.drawing_aids(on, tuple(P[-1]) if len(P) else None)
+        scene.drawing_aids(on, [tuple(q) for q in P])
         state = "on — click the ground (axes labelled every 2 m, scale bar 1 m)" if on else "off"
-        last = f" Last point ({P[-1, 0]:.2f}, {P[-1, 1]:.2f}) m." if len(P) else ""
+        last = f" Last point ({mm(P[-1, 0])}, {mm(P[-1, 1])}) m." if len(P) else ""
         self.md.content = f"Draw mode {state}; {len(P)} points.{last} {msg}"
+        self.points_md.content = points_table(P)
+        self.points_md.visible = bool(len(P))
+
+
+def points_table(P) -> str:
+    """The drawn points as a markdown table, to the mm (the points themselves are kept unrounded)."""
+    rows = "".join(f"| {k} | {mm(x)} | {mm(y)} |\n" for k, (x, y) in enumerate(P, start=1))
+    return "| point | x [m] | y [m] |\n|---:|---:|---:|\n" + rows if rows else ""
