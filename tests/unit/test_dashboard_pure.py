@@ -1,12 +1,16 @@
-"""The dashboard's pure parts: the number parser, robot-time plot data, the change log, PD analysis."""
+"""The dashboard's pure parts: the number parser, robot-time plot data, the change log, PD analysis,
+the drawn-points readout."""
 import math
 
 import numpy as np
 import pytest
 
 from snakevhc.app.dashboard.changelog import ChangeLog
+from snakevhc.app.dashboard.cursor import script_html
+from snakevhc.app.dashboard.drawing import DrawState, ground_hit, mm
 from snakevhc.app.dashboard.edits import describe
 from snakevhc.app.dashboard.numbers import NumberError, format_number, in_display_units, parse_number
+from snakevhc.app.dashboard.panels.path import points_table
 from snakevhc.app.dashboard.plotdata import envelope, nice_ceil, window
 from snakevhc.app.dashboard.specs import FIELDS, value_of, wire_changes
 from snakevhc.app.scenario import load_scenario
@@ -107,3 +111,18 @@ def test_analysis_follows_the_controller():
     assert not bad.ok and "PD joint" in bad.problems()[0]
     quick = analyse(load_scenario("paper-circle"), settling=False)
     assert quick.ok and all(math.isnan(lp.settling_time) for lp in quick.loops)
+
+
+def test_drawn_points_are_kept_unrounded_and_shown_to_the_mm():
+    d = DrawState()
+    hit = ground_hit((0.0, -1e-3, 7.5), (0.1234567, 0.0, -1.0))
+    assert d.add(hit) and d.points[0] == pytest.approx((0.92592525, -1e-3), abs=1e-12)  # no snapping
+    d.add((-0.0004, 2.0))
+    assert [mm(v) for v in (1.23456, -0.0004, 2.0)] == ["1.235", "0.000", "2.000"]  # never "-0.000"
+    assert points_table(d.points).splitlines()[2:] == ["| 1 | 0.926 | -0.001 |", "| 2 | 0.000 | 2.000 |"]
+    assert points_table([]) == ""
+
+
+def test_the_page_script_is_constant_text_escaped_into_one_attribute():
+    h = script_html()
+    assert h.startswith('<img ') and h.count('"') == 8 and "<" not in h[1:] and "__snakevhcCursor" in h
