@@ -155,7 +155,7 @@ class SnakeScene:
             return
         s = self.server.scene
         for v in range(-6, 7, 2):
-            self.aids.append(s.add_label(f"/aids/x{v}", f"x = {v} m", position=(v, -6.3, 0.0)))
+            self.aids.append(s.add_label(f"/aids/x{v}", f"x = {v} m", position=(v, -4.9, 0.0)))
             self.aids.append(s.add_label(f"/aids/y{v}", f"y = {v} m", position=(-6.6, v, 0.0)))
         bar = np.array([[[4.5, -5.5, 0.03], [5.5, -5.5, 0.03]]], np.float32)
         self.aids.append(s.add_line_segments("/aids/bar", bar, (0, 0, 0), thickness=0.05))

@@ -282,6 +282,78 @@ def _click_world(page, pts, centre=(VIEW[0] // 2, VIEW[1] // 2), px_per_m=40):
             raise AssertionError(f"click {k} never registered")
 
 
+def _readout(page, previous):
+    """The coordinates the page shows beside the pointer, once they differ from previous."""
+    page.wait_for_function("(prev) => { const t = document.getElementById('snakevhc-cursor');"
+                           " return t && t.style.display === 'block' && t.textContent !== prev; }",
+                           arg=previous, timeout=20_000)
+    text = page.locator("#snakevhc-cursor").text_content()
+    m = re.fullmatch(r"x = (-?\d+\.(\d+)) m  y = (-?\d+\.\d+) m\n1 px ≈ ([0-9.]+) (mm|cm|m)", text)
+    assert m, text
+    px = float(m.group(4)) * {"mm": 1e-3, "cm": 1e-2, "m": 1.0}[m.group(5)]
+    return text, np.array([float(m.group(1)), float(m.group(3))]), len(m.group(2)), px
+
+
+def _table_point(page, k):
+    """Point k of the drawn-points table, as the server computed it from the click ray."""
+    table = page.locator("table", has=page.locator("th", has_text="x [m]"))
+    row = table.locator("tr", has=page.locator("td", has_text=re.compile(rf"^{k}$"))).first
+    row.wait_for(timeout=5000)
+    return np.array([float(c) for c in row.locator("td").all_inner_texts()[1:3]])
+
+
+def test_the_pointer_readout_is_where_a_click_lands(served, page):
+    """The coordinates shown under the pointer (computed in the page, no server round trip) are
+    the point the server adds from viser's click ray at that pixel, to the readout's own rounding."""
+    page.get_by_role("tab", name="Path").click()
+    page.get_by_label("Draw mode").check()
+    page.get_by_role("button", name="Clear").click()
+    _wait_text(page, re.compile(r"; 0 points\."), timeout=30_000)
+    pixels = [(380, 250), (250, 560), (600, 450)]  # clear of the panel and the notification
+    shown, text = [], ""
+    for k, (u, v) in enumerate(pixels, start=1):
+        page.mouse.move(u, v)
+        text, xy, decimals, px = _readout(page, text)
+        for attempt in range(3):  # the software-rendered page (~4 frames/s) can miss a click
+            page.mouse.click(u, v, delay=120)
+            try:
+                page.get_by_text(re.compile(rf"; {k} points\.")).first.wait_for(timeout=8000)
+                break
+            except playwright.Error:
+                print(f"click {k} missed (attempt {attempt + 1})")
+        else:
+            raise AssertionError(f"click {k} never registered")
+        shown.append((xy, decimals, px, _table_point(page, k)))
+    # one pixel on the ground, from the server's points alone (the default view looks straight down)
+    server = np.array([s[3] for s in shown])
+    pix = np.array(pixels, float)
+    i, j = np.triu_indices(len(pixels), 1)
+    px_m = np.median(np.hypot(*(server[i] - server[j]).T) / np.hypot(*(pix[i] - pix[j]).T))
+    print(f"1 px = {1e3 * px_m:.2f} mm on the ground; shown vs clicked:",
+          [(tuple(s[0]), tuple(s[3])) for s in shown])
+    for xy, decimals, px, hit in shown:
+        # the same ray, so they differ only by rounding: half the readout's last digit plus the table's 0.5 mm,
+        # which is under one pixel (the readout never shows a digit finer than a pixel: its last digit <= 1 px)
+        tol = 0.5 * 10.0 ** -decimals + 0.5e-3 + 1e-9
+        assert 10.0 ** -decimals <= px_m * 1.05
+        assert np.all(np.abs(xy - hit) <= tol), (xy, hit, tol)
+        assert abs(px / px_m - 1) < 0.05, (px, px_m)  # the stated pixel size is the real one
+    # the scale bar's length on screen times the pixel size is the length it says
+    bar = page.locator("#snakevhc-scale")
+    label = bar.inner_text().strip()
+    width = page.evaluate("() => document.getElementById('snakevhc-scale').firstChild.getBoundingClientRect().width")
+    num, unit = re.fullmatch(r"([0-9.]+) (mm|cm|m)", label).groups()
+    assert abs(width * px_m / (float(num) * {"mm": 1e-3, "cm": 1e-2, "m": 1.0}[unit]) - 1) < 0.03, (label, width)
+    # the readout hides over the panel and comes back on the scene
+    page.mouse.move(VIEW[0] - 150, 130)
+    page.wait_for_function("() => document.getElementById('snakevhc-cursor').style.display === 'none'", timeout=20_000)
+    page.mouse.move(*pixels[0])
+    _readout(page, "")
+    page.screenshot(path=str(artifacts() / "dashboard-cursor-readout.png"))
+    page.get_by_role("button", name="Clear").click()
+    _wait_text(page, re.compile(r"; 0 points\."), timeout=30_000)
+
+
 def test_invalid_drawing_is_refused_and_the_old_path_stays(served, page):
     _, probe, _, _ = served
     before = probe.params()["path"]
