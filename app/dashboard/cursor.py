@@ -1,14 +1,14 @@
 """The page script of the scene: the ground coordinates under the pointer and a scale bar.
 
 viser 1.1.1 reports clicks but not pointer motion, so this runs in the page and never asks the
-server: on each pointer move over the scene canvas (at most once per animation frame, and
-5 times a second while the pointer rests, for zoom and pan) it casts the ray through the
-pointer's pixel exactly as viser does for a click — normalised device coordinates
-``(2 (px + 0.5) / width - 1, 1 - 2 (py + 0.5) / height)``, unprojected through the three.js
-camera, then into the world frame by the inverse of the scene root's transform (the +z-up
-rotation) — and meets it with the ground z = 0. So the readout is the point a click at that
-pixel adds in draw mode (the server computes it from viser's click ray with
-:func:`snakevhc.app.dashboard.drawing.ground_hit`).
+server: on each pointer move over the scene canvas (at most once per animation frame, and 5
+times a second while the pointer rests there, for zoom and pan; nothing while it is elsewhere)
+it casts the ray through the pointer's pixel exactly as viser does for a click — normalised
+device coordinates ``(2 (px + 0.5) / width - 1, 1 - 2 (py + 0.5) / height)``, unprojected
+through the three.js camera, then into the world frame by the inverse of the scene root's
+transform (the +z-up rotation) — and meets it with the ground z = 0. So the readout is the
+point a click at that pixel adds in draw mode (the server computes it from viser's click ray
+with :func:`snakevhc.app.dashboard.drawing.ground_hit`).
 
 The camera and canvas come from ``window.__viserMutable``, the viewer state the viser client
 exposes on ``window`` (for its own end-to-end tests). A viser client without it shows neither
@@ -108,7 +108,9 @@ if (!window.__snakevhcCursor) {
     at = m && e.target === m.canvas ? [e.clientX, e.clientY] : null; later(); }, { capture: true, passive: true });
   document.addEventListener('pointerout', (e) => { if (!e.relatedTarget) { at = null; later(); } }, true);
   window.addEventListener('blur', () => { at = null; later(); });
-  setInterval(later, 200);
+  window.addEventListener('resize', later);
+  // zoom and pan move the ground under a resting pointer; idle (pointer elsewhere, bar drawn) costs nothing
+  setInterval(() => { if (at || shown.bar !== 'block') later(); }, 200);
 }
 """.replace("TIP_ID", TIP_ID).replace("BAR_ID", BAR_ID)
 
