@@ -84,6 +84,8 @@ def bench_main(args) -> dict:
     from snakevhc.app.link.zenoh.session import open_session
     from snakevhc.app.scenario import load_scenario
 
+    if getattr(args, "responsiveness_only", False):
+        return responsiveness_main(args)
     quick = bool(getattr(args, "quick", False))
     win = 4.0 if quick else 10.0
     sc = load_scenario("paper-circle")
@@ -121,8 +123,7 @@ def bench_main(args) -> dict:
                            page_pose_updates_per_s=poses, page_frames_per_s=frames, page_message_batches_per_s=batches)
                 busy = _busy_core(600)  # page responsiveness at 50x with a second core busy
                 try:
-                    out["responsiveness"] = responsiveness(page, session, switches=8 if quick else 16,
-                                                           edits=4 if quick else 8)
+                    out["responsiveness"] = responsiveness(page, session, switches_n=16, edits=4 if quick else 8)
                 finally:
                     busy.kill()
                     busy.wait()
@@ -155,12 +156,8 @@ def bench_main(args) -> dict:
               f"{100 * out['fast_no_browser_fraction_of_headless']:.0f}% of headless")
         print(f"  page at 50x: {poses:.1f} link-pose updates/s received, {frames:.1f} frames/s drawn "
               f"(software WebGL); at full speed: {poses_f:.1f} updates/s, {frames_f:.1f} frames/s")
-        r = out["responsiveness"]
-        for what, name in (("tab_switch", "tab switch (press -> painted)"),
-                           ("edit_applied", "edit -> applied (Enter -> params has it)")):
-            x = r[what]
-            print(f"  {name} at 50x, a second core busy: median {x['median_ms']:.0f} ms, p95 {x['p95_ms']:.0f} ms "
-                  f"(n = {x['n']}; target p95 <= 500 ms)")
+        print("  page responsiveness, a second core busy:")
+        print_responsiveness(out["responsiveness"])
     return out
 
 
@@ -209,20 +206,32 @@ def switch_tab(page, tab) -> float:
     return float(page.evaluate("window.__switch_ms"))
 
 
-def responsiveness(page, session, switches: int = 12, edits: int = 6) -> dict:
-    """Tab switch and edit->applied latency [ms] (median, p95) on an open page."""
-    import numpy as np
+TARGET_MS = 500.0  # p95 target of both latencies
 
+
+def _stats(x) -> dict:
+    import numpy as np
+    return {"n": len(x), "median_ms": float(np.median(x)) if x else float("nan"),
+            "p95_ms": float(np.percentile(x, 95)) if x else float("nan"), "max_ms": float(max(x, default=np.nan))}
+
+
+def switches(page, n: int) -> list:
+    """n tab switches in a fixed order [ms each] (a switch that never painted is left out)."""
+    order = ["Plots", "Gains", "Sim", "Plots", "Analysis", "Gains", "Robot", "Model"]
+    sw = []
+    for i in range(n):
+        ms = switch_tab(page, order[i % len(order)])
+        if ms >= 0:
+            sw.append(ms)
+    return sw
+
+
+def responsiveness(page, session, switches_n: int = 12, edits: int = 6) -> dict:
+    """Tab switch and edit->applied latency [ms] (median, p95) on an open page."""
     from snakevhc.app.link.params import request
 
     keys = wire.keys("sim")
-    order = ["Plots", "Gains", "Sim", "Plots", "Analysis", "Gains", "Robot", "Model"]
-    sw = []
-    for i in range(switches):
-        tab = order[i % len(order)]
-        ms = switch_tab(page, tab)
-        if ms >= 0:
-            sw.append(ms)
+    sw = switches(page, switches_n)
     switch_tab(page, "Gains")
     box = page.locator("xpath=//label[normalize-space(.)='K_tran [1/s]']/ancestor::*[.//input][1]//input")
     ed = []
@@ -237,21 +246,29 @@ def responsiveness(page, session, switches: int = 12, edits: int = 6) -> dict:
                 ed.append(1e3 * (time.perf_counter() - t0))
                 break
             time.sleep(0.01)
+    return {"tab_switch": _stats(sw), "edit_applied": _stats(ed), "loadavg_1min": os.getloadavg()[0]}
 
-    def stats(x):
-        return {"n": len(x), "median_ms": float(np.median(x)) if x else float("nan"),
-                "p95_ms": float(np.percentile(x, 95)) if x else float("nan"), "max_ms": float(max(x, default=np.nan))}
-    return {"tab_switch": stats(sw), "edit_applied": stats(ed)}
+
+def paused_switches(page, session, n: int) -> dict:
+    """The same page with the simulation paused (no scene updates): the tab switch baseline."""
+    session.put(wire.keys("sim").events, wire.encode_event("pause"))
+    time.sleep(1.5)
+    try:
+        return {"tab_switch": _stats(switches(page, n)), "loadavg_1min": os.getloadavg()[0]}
+    finally:
+        session.put(wire.keys("sim").events, wire.encode_event("resume", scale=50.0))
 
 
 def responsiveness_main(args) -> dict:
-    """A served dashboard at 50x, one chromium, a second core busy: tab switch and edit latency."""
+    """A served dashboard at 50x, one chromium, a second core busy: tab switch and edit latency, then the
+    same page with the simulation paused (the ratio shows what the running simulation costs the page)."""
     from playwright.sync_api import sync_playwright
 
     from snakevhc.app.link.zenoh.session import open_session
 
     quick = bool(getattr(args, "quick", False))
-    out = {}
+    n_sw, n_ed = (16, 4) if quick else (24, 8)
+    out = {"cpu_count": os.cpu_count(), "target_p95_ms": TARGET_MS}
     srv = Served(scale=50).__enter__()
     busy = session = None
     try:
@@ -260,11 +277,12 @@ def responsiveness_main(args) -> dict:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
                 page = browser.new_page(viewport={"width": 1100, "height": 760})
-                page.goto(srv.url)
+                page.goto(srv.url, timeout=120_000)
                 page.get_by_text("linked").first.wait_for(timeout=180_000)
                 time.sleep(2.0)
-                busy = _busy_core(600)
-                out = responsiveness(page, session, switches=8 if quick else 16, edits=4 if quick else 8)
+                busy = _busy_core(900)
+                out["running"] = responsiveness(page, session, switches_n=n_sw, edits=n_ed)
+                out["paused"] = paused_switches(page, session, n_sw)
             finally:
                 browser.close()
     finally:
@@ -274,4 +292,27 @@ def responsiveness_main(args) -> dict:
         if session is not None:
             session.close()
         srv.stop()
+    run, base = out["running"]["tab_switch"], out["paused"]["tab_switch"]
+    out["tab_switch_ratio_to_paused"] = {"median": run["median_ms"] / base["median_ms"],
+                                         "p95": run["p95_ms"] / base["p95_ms"]}
+    if not getattr(args, "json", False):
+        print(f"dashboard responsiveness ({out['cpu_count']} cores, served at 50x, one chromium with software "
+              f"WebGL, a second core busy)")
+        print_responsiveness(out["running"], out["paused"])
     return out
+
+
+def print_responsiveness(r: dict, paused: dict | None = None) -> None:
+    """The latency lines with the target and the verdict."""
+    for what, name in (("tab_switch", "tab switch (press -> painted)"),
+                       ("edit_applied", "edit -> applied (Enter -> params has it)")):
+        x = r[what]
+        verdict = "met" if x["p95_ms"] <= TARGET_MS else "NOT met"
+        print(f"  {name} at 50x: median {x['median_ms']:.0f} ms, p95 {x['p95_ms']:.0f} ms, max {x['max_ms']:.0f} ms "
+              f"(n = {x['n']}, load {r['loadavg_1min']:.1f}); target p95 <= {TARGET_MS:.0f} ms: {verdict}")
+    if paused is not None:
+        p = paused["tab_switch"]
+        x = r["tab_switch"]
+        print(f"  tab switch, same page, simulation paused: median {p['median_ms']:.0f} ms, p95 {p['p95_ms']:.0f} ms "
+              f"(n = {p['n']}, load {paused['loadavg_1min']:.1f}); running / paused: median "
+              f"{x['median_ms'] / p['median_ms']:.2f}, p95 {x['p95_ms'] / p['p95_ms']:.2f}")

@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("target", nargs="?", default="core", choices=sorted(BENCH_TARGETS))
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions (for smoke tests)")
+    bench.add_argument("--responsiveness-only", action="store_true",
+                       help="dashboard: only the page's tab-switch and edit latency (and the same page with the "
+                            "simulation paused, for a ratio)")
 
     sub.add_parser("scenarios", help="list the built-in scenarios")
 
