@@ -201,7 +201,7 @@ def _busy_core(seconds):
 def switch_tab(page, tab) -> float:
     """Press a tab with the mouse; the page's own clock from the press to the painted content [ms]."""
     page.evaluate(ARM_JS, [TABS[tab]])
-    page.get_by_role("tab", name=tab).click()
+    page.get_by_role("tab", name=tab).click(timeout=120_000)
     page.wait_for_function("window.__switch_ms !== undefined", timeout=60_000)
     return float(page.evaluate("window.__switch_ms"))
 

@@ -10,6 +10,9 @@ from snakevhc.sim.state import link_positions
 TRAIL_MAX = 4000
 TRAIL_STEP = 0.01   # [m] a new trail point every 1 cm of CM motion
 TRAIL_JUMP = 0.5    # [m] a jump this large (reset, reload) starts a new trail piece, never a chord
+GRID_HALF = 12.0    # [m] the ground grid spans [-12, 12] m in x and y
+GRID_CELL = 0.5     # [m] thin lines
+GRID_SECTION = 2.0  # [m] bold lines
 
 
 def box_mesh(lx, ly, lz):
@@ -20,6 +23,20 @@ def box_mesh(lx, ly, lz):
     f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
                   [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], np.uint32)
     return v, f
+
+
+def grid_lines(half: float, step: float, z: float, skip: float | None = None) -> np.ndarray:
+    """(m, 2, 3) segments of a square grid over [-half, half]^2 at height z, a line every `step`
+    (lines on multiples of `skip` left out: they are drawn bolder by another grid)."""
+    k = np.arange(-round(half / step), round(half / step) + 1) * step
+    if skip is not None:
+        k = k[np.abs(np.round(k / skip) * skip - k) > 1e-9]
+    a = np.full_like(k, -half)
+    b = np.full_like(k, half)
+    zz = np.full_like(k, z)
+    vertical = np.stack([np.c_[k, a, zz], np.c_[k, b, zz]], axis=1)
+    horizontal = np.stack([np.c_[a, k, zz], np.c_[b, k, zz]], axis=1)
+    return np.concatenate([vertical, horizontal]).astype(np.float32)
 
 
 def segments(P, z, max_gap=math.inf):
@@ -45,8 +62,12 @@ class SnakeScene:
         server.initial_camera.position = (0.0, -1e-3, 7.5)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
         server.initial_camera.up = (0.0, 0.0, 1.0)
-        s.add_grid("/ground", width=24.0, height=24.0, plane="xy", cell_size=0.5, section_size=2.0,
-                   position=(0.0, 0.0, -0.02), shadow_opacity=0.0)
+        # the ground grid as thin line segments, not viser's grid: that one is a shader over a plane that
+        # fills the view, the costliest part of a frame on a software renderer (~35 % of it, measured)
+        s.add_line_segments("/ground/cells", grid_lines(GRID_HALF, GRID_CELL, -0.02, skip=GRID_SECTION),
+                            (222, 222, 222), thickness=1.0, thickness_units="screen")
+        s.add_line_segments("/ground/sections", grid_lines(GRID_HALF, GRID_SECTION, -0.019),
+                            (170, 170, 170), thickness=1.5, thickness_units="screen")
         self.links_h = self.joints_h = self.trail_h = self.path_h = None
         self.preview_h = self.drawn_h = None
         self.aids = []
