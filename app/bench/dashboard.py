@@ -282,6 +282,11 @@ def responsiveness_main(args) -> dict:
                 time.sleep(2.0)
                 busy = _busy_core(900)
                 out["running"] = responsiveness(page, session, switches_n=n_sw, edits=n_ed)
+                # the page script's hold of the 3D view switched off (hotkeys.py), same page and load
+                page.evaluate("window.snakevhcHold = false")
+                out["running_no_hold"] = {"tab_switch": _stats(switches(page, n_sw)),
+                                          "loadavg_1min": os.getloadavg()[0]}
+                page.evaluate("window.snakevhcHold = true")
                 out["paused"] = paused_switches(page, session, n_sw)
             finally:
                 browser.close()
@@ -299,6 +304,10 @@ def responsiveness_main(args) -> dict:
         print(f"dashboard responsiveness ({out['cpu_count']} cores, served at 50x, one chromium with software "
               f"WebGL, a second core busy)")
         print_responsiveness(out["running"], out["paused"])
+        x, h = out["running"]["tab_switch"], out["running_no_hold"]["tab_switch"]
+        print(f"  tab switch, same page, 3D view not held on a press: median {h['median_ms']:.0f} ms, "
+              f"p95 {h['p95_ms']:.0f} ms (n = {h['n']}, load {out['running_no_hold']['loadavg_1min']:.1f}); "
+              f"held / not held: median {x['median_ms'] / h['median_ms']:.2f}, p95 {x['p95_ms'] / h['p95_ms']:.2f}")
     return out
 
 
