@@ -215,12 +215,14 @@ def _stats(x) -> dict:
             "p95_ms": float(np.percentile(x, 95)) if x else float("nan"), "max_ms": float(max(x, default=np.nan))}
 
 
+ORDER = ["Plots", "Gains", "Sim", "Plots", "Analysis", "Gains", "Robot", "Model"]  # consecutive tabs differ
+
+
 def switches(page, n: int) -> list:
     """n tab switches in a fixed order [ms each] (a switch that never painted is left out)."""
-    order = ["Plots", "Gains", "Sim", "Plots", "Analysis", "Gains", "Robot", "Model"]
     sw = []
     for i in range(n):
-        ms = switch_tab(page, order[i % len(order)])
+        ms = switch_tab(page, ORDER[i % len(ORDER)])
         if ms >= 0:
             sw.append(ms)
     return sw
@@ -277,16 +279,23 @@ def responsiveness_main(args) -> dict:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
                 page = browser.new_page(viewport={"width": 1100, "height": 760})
-                page.goto(srv.url, timeout=120_000)
-                page.get_by_text("linked").first.wait_for(timeout=180_000)
+                page.goto(srv.url, timeout=300_000)
+                # the status line says "linked" while states arrive (polled, not per frame: a loaded page is slow)
+                page.wait_for_function("document.body.innerText.includes('linked')", polling=500, timeout=600_000)
                 time.sleep(2.0)
                 busy = _busy_core(900)
                 out["running"] = responsiveness(page, session, switches_n=n_sw, edits=n_ed)
-                # the page script's hold of the 3D view switched off (hotkeys.py), same page and load
-                page.evaluate("window.snakevhcHold = false")
-                out["running_no_hold"] = {"tab_switch": _stats(switches(page, n_sw)),
-                                          "loadavg_1min": os.getloadavg()[0]}
+                # the page script's hold of the 3D view (hotkeys.py) on and off, switch by switch (same load)
+                ab = {True: [], False: []}
+                for i in range(2 * n_sw):
+                    on = (i + i // len(ORDER)) % 2 == 0  # every tab gets both, in turn
+                    page.evaluate(f"window.snakevhcHold = {'true' if on else 'false'}")
+                    ab[on].append(switch_tab(page, ORDER[i % len(ORDER)]))
                 page.evaluate("window.snakevhcHold = true")
+                out["held"] = {"tab_switch": _stats([x for x in ab[True] if x >= 0]),
+                               "loadavg_1min": os.getloadavg()[0]}
+                out["not_held"] = {"tab_switch": _stats([x for x in ab[False] if x >= 0]),
+                                   "loadavg_1min": os.getloadavg()[0]}
                 out["paused"] = paused_switches(page, session, n_sw)
             finally:
                 browser.close()
@@ -304,10 +313,11 @@ def responsiveness_main(args) -> dict:
         print(f"dashboard responsiveness ({out['cpu_count']} cores, served at 50x, one chromium with software "
               f"WebGL, a second core busy)")
         print_responsiveness(out["running"], out["paused"])
-        x, h = out["running"]["tab_switch"], out["running_no_hold"]["tab_switch"]
-        print(f"  tab switch, same page, 3D view not held on a press: median {h['median_ms']:.0f} ms, "
-              f"p95 {h['p95_ms']:.0f} ms (n = {h['n']}, load {out['running_no_hold']['loadavg_1min']:.1f}); "
-              f"held / not held: median {x['median_ms'] / h['median_ms']:.2f}, p95 {x['p95_ms'] / h['p95_ms']:.2f}")
+        x, h = out["held"]["tab_switch"], out["not_held"]["tab_switch"]
+        print(f"  tab switch, 3D view held on a press / not held, interleaved: median {x['median_ms']:.0f} / "
+              f"{h['median_ms']:.0f} ms, p95 {x['p95_ms']:.0f} / {h['p95_ms']:.0f} ms (n = {x['n']} + {h['n']}, "
+              f"load {out['held']['loadavg_1min']:.1f}); ratio median {x['median_ms'] / h['median_ms']:.2f}, "
+              f"p95 {x['p95_ms'] / h['p95_ms']:.2f}")
     return out
 
 
