@@ -285,17 +285,6 @@ def responsiveness_main(args) -> dict:
                 time.sleep(2.0)
                 busy = _busy_core(900)
                 out["running"] = responsiveness(page, session, switches_n=n_sw, edits=n_ed)
-                # the page script's hold of the 3D view (hotkeys.py) on and off, switch by switch (same load)
-                ab = {True: [], False: []}
-                for i in range(2 * n_sw):
-                    on = (i + i // len(ORDER)) % 2 == 0  # every tab gets both, in turn
-                    page.evaluate(f"window.snakevhcHold = {'true' if on else 'false'}")
-                    ab[on].append(switch_tab(page, ORDER[i % len(ORDER)]))
-                page.evaluate("window.snakevhcHold = true")
-                out["held"] = {"tab_switch": _stats([x for x in ab[True] if x >= 0]),
-                               "loadavg_1min": os.getloadavg()[0]}
-                out["not_held"] = {"tab_switch": _stats([x for x in ab[False] if x >= 0]),
-                                   "loadavg_1min": os.getloadavg()[0]}
                 out["paused"] = paused_switches(page, session, n_sw)
             finally:
                 browser.close()
@@ -313,11 +302,6 @@ def responsiveness_main(args) -> dict:
         print(f"dashboard responsiveness ({out['cpu_count']} cores, served at 50x, one chromium with software "
               f"WebGL, a second core busy)")
         print_responsiveness(out["running"], out["paused"])
-        x, h = out["held"]["tab_switch"], out["not_held"]["tab_switch"]
-        print(f"  tab switch, 3D view held on a press / not held, interleaved: median {x['median_ms']:.0f} / "
-              f"{h['median_ms']:.0f} ms, p95 {x['p95_ms']:.0f} / {h['p95_ms']:.0f} ms (n = {x['n']} + {h['n']}, "
-              f"load {out['held']['loadavg_1min']:.1f}); ratio median {x['median_ms'] / h['median_ms']:.2f}, "
-              f"p95 {x['p95_ms'] / h['p95_ms']:.2f}")
     return out
 
 
