@@ -107,3 +107,12 @@ def test_analysis_follows_the_controller():
     assert not bad.ok and "PD joint" in bad.problems()[0]
     quick = analyse(load_scenario("paper-circle"), settling=False)
     assert quick.ok and all(math.isnan(lp.settling_time) for lp in quick.loops)
+
+
+def test_ground_grid_lines_cover_the_span_once_each():
+    from snakevhc.app.dashboard.scene import grid_lines
+    cells, sections = grid_lines(12.0, 0.5, 0.0, skip=2.0), grid_lines(12.0, 2.0, 0.0)
+    assert sections.shape == (2 * 13, 2, 3) and cells.shape == (2 * (49 - 13), 2, 3)
+    xs = np.concatenate([cells[: len(cells) // 2, 0, 0], sections[: len(sections) // 2, 0, 0]])
+    assert np.allclose(np.sort(xs), np.arange(-12.0, 12.01, 0.5))  # every 0.5 m line exactly once
+    assert np.all(np.abs(cells[:, :, :2]) <= 12.0) and np.all(cells[:, :, 2] == 0.0)
