@@ -126,3 +126,12 @@ def test_drawn_points_are_kept_unrounded_and_shown_to_the_mm():
 def test_the_page_script_is_constant_text_escaped_into_one_attribute():
     h = script_html()
     assert h.startswith('<img ') and h.count('"') == 8 and "<" not in h[1:] and "__snakevhcCursor" in h
+
+
+def test_ground_grid_lines_cover_the_span_once_each():
+    from snakevhc.app.dashboard.scene import grid_lines
+    cells, sections = grid_lines(12.0, 0.5, 0.0, skip=2.0), grid_lines(12.0, 2.0, 0.0)
+    assert sections.shape == (2 * 13, 2, 3) and cells.shape == (2 * (49 - 13), 2, 3)
+    xs = np.concatenate([cells[: len(cells) // 2, 0, 0], sections[: len(sections) // 2, 0, 0]])
+    assert np.allclose(np.sort(xs), np.arange(-12.0, 12.01, 0.5))  # every 0.5 m line exactly once
+    assert np.all(np.abs(cells[:, :, :2]) <= 12.0) and np.all(cells[:, :, 2] == 0.0)
