@@ -144,7 +144,7 @@ class LiveScenario:
     ``current()`` the newest (pending if any); ``propose(sc)`` (from the params callback)
     refuses a change of robot.N or control_period and calls ``on_noise(raw [noise] table)``
     when the sensor noise changes; ``take()`` (from the loop) returns the pending scenario
-    once, or None. Thread-safe.
+    once, or None; ``replace(sc)`` starts a new run with sc. Thread-safe.
     """
 
     def __init__(self, scenario, on_noise=None):
@@ -163,6 +163,11 @@ class LiveScenario:
             self.pending = sc
         if self.on_noise is not None and sc.noise != old.noise:
             self.on_noise(dict(sc.raw.get("noise", {})))
+
+    def replace(self, sc) -> None:
+        """A new run with scenario sc (a reset may change robot.N and the controller): nothing pending."""
+        with self._lock:
+            self.sc, self.pending = sc, None
 
     def take(self):
         if self.pending is None:

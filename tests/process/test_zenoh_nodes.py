@@ -267,3 +267,36 @@ def test_plant_and_controller_through_a_router_with_an_observer(tmp_path):
     assert len(d["t"]) == 2000 and d["x"].tobytes() == s.x.tobytes()
     assert len(tele) > 100 and tele[-1].values["state_seq"] > 1000
     assert all(np.isfinite(tele[-1].values[k]) for k in ("h", "theta_ref", "v_ref", "lam", "phi0", "P3"))
+
+
+def test_a_reset_with_a_new_n_and_controller_resets_the_controller_too(tmp_path):
+    """reset {robot.N: 6, controller: pd} gives a 6-link PD run on both nodes: in lockstep the robot only advances
+    on the controller's answers, and after 1000 periods it is bit for bit the in-process 6-link PD run."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    k = wire.keys()
+    g = ProcessGroup(tmp_path, tail=3000)
+    try:
+        plant = g.spawn("plant", *PLANT, "--lockstep", "--paused", "--listen", ep, "--record", "plant.npz")
+        g.spawn("controller", "controller", "paper-circle", "--connect", ep)
+        s = open_session(connect=[ep])
+        states = []
+        s.declare_subscriber(k.state, lambda x: states.append(wire.decode_state(x.payload.to_bytes())))
+        wait_for(lambda: states, 90, "the paused plant")
+        s.put(k.events, wire.encode_event("step", n=200))  # a 10-link VHC run first
+        wait_for(lambda: states[-1].t >= 0.2 - 1e-9 and states[-1].flags & wire.PAUSED, 90, "200 periods")
+        e0 = states[-1].epoch
+        s.put(k.events, wire.encode_event("reset", set={"robot.N": 6, "controller": "pd"}, paused=True))
+        wait_for(lambda: states[-1].epoch != e0 and states[-1].n_joints == 5, 30, "the 6-link run")
+        wait_for(lambda: request(s, k.params, {})["scenario"]["robot"]["N"] == 6, 30, "the controller's params: N = 6")
+        assert request(s, k.params, {})["scenario"]["controller"] == "pd"
+        s.put(k.events, wire.encode_event("step", n=1000))
+        wait_for(lambda: abs(states[-1].t - 1.0) < 1e-9 and states[-1].flags & wire.PAUSED, 90,
+                 "1000 periods of the 6-link run (lockstep: each one answered)")
+        s.close()
+    finally:
+        g.stop(15)
+    assert plant.returncode == 0
+    sc = load_scenario("paper-circle", ["robot.N=6", "controller=pd"])
+    ref = Simulation(sc)
+    ref.advance(1000)
+    assert np.load(tmp_path / "plant.npz")["x"].tobytes() == ref.x.tobytes()

@@ -4,10 +4,13 @@ It claims the robot (app.link.zenoh.ownership), binds to the robot run announced
 plant's liveliness token, answers each state it can use with torques, re-sends the cached
 command for a re-sent state, answers a state it cannot use with zero torque and
 CTRL_UNUSABLE, estimates rates when the robot sends none, serves `params` and publishes
-`telemetry` with the running metrics P1-P4. Log lines are rate-limited per reason.
+`telemetry` with the running metrics P1-P4. A ``reset`` event that carries scenario keys (robot.N and
+controller included) makes the controller of the robot's next run one of that scenario, as the plant's
+is. Log lines are rate-limited per reason.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -30,6 +33,7 @@ from snakevhc.app.link.controller_side import (
 )
 from snakevhc.app.link.params import LiveScenario, ParamsService
 from snakevhc.app.link.ratelog import RateLimitedLog
+from snakevhc.app.link.robot import scenario_for_reset
 from snakevhc.app.link.zenoh import session as zs
 from snakevhc.app.link.zenoh.ownership import claim
 from snakevhc.app.link.zenoh.timing import LatencyRing
@@ -38,6 +42,14 @@ from snakevhc.control.rate_estimator import RateFilter
 from snakevhc.sim.plant import Plant
 
 DEFAULT_STALE = 0.05
+
+
+def _warm(sc):
+    """Compile (or load) the kernels of sc's controller before its first state (off the Zenoh threads)."""
+    try:
+        Controller(sc).step(Plant(sc).measure(), 0.0)
+    except Exception:  # noqa: BLE001 - the loop builds it again and reports what fails
+        pass
 
 
 class ControllerNode:
@@ -56,6 +68,7 @@ class ControllerNode:
         self.dec, self.enc, self.zero = wire.StateDecoder(self.N), wire.CmdEncoder(self.N - 1), np.zeros(self.N - 1)
         self.last_tele, self.last_latency = {}, math.nan
         self.unpublished = None  # (telemetry, has_rates) of the last answered state, not published yet
+        self.reset_to = None     # (scenario, epoch bound when it was asked): a reset with new scenario keys
         events = session.declare_publisher(self.keys.events)
         self.live = LiveScenario(scenario, lambda noise: events.put(wire.encode_event("set", values={"noise": noise})))
         self.run = ControllerRun(self.live, scenario, rate_filter)
@@ -66,7 +79,8 @@ class ControllerNode:
         lv = session.liveliness()
         self.subs = [events, session.declare_queryable(self.keys.params, self._on_query),
                      lv.declare_subscriber(self.keys.alive_plant + "/**", self._on_plant, history=True),
-                     lv.declare_subscriber(self.keys.alive_controller + "/**", self._on_rival)]
+                     lv.declare_subscriber(self.keys.alive_controller + "/**", self._on_rival),
+                     session.declare_subscriber(self.keys.events, self._on_event)]
 
     def say(self, msg):
         if not self.quiet:
@@ -92,6 +106,48 @@ class ControllerNode:
         if sample.kind == zenoh.SampleKind.PUT and e not in (None, self.epoch):
             self.log.note("rival", f"another controller token appeared ({sample.key_expr}); this one keeps the robot")
 
+    def _on_event(self, sample):
+        """A reset with scenario keys: the scenario of the robot's next run (a plain reset keeps the current one)."""
+        try:
+            ev = wire.decode_event(sample.payload.to_bytes())
+        except wire.WireError:
+            return  # the plant logs bad events
+        if ev["event"] != "reset":
+            return
+        changes = ev.get("set") or {}
+        sc = None
+        if changes:
+            try:
+                sc = scenario_for_reset(self.live.current(), changes)
+            except Exception as exc:  # noqa: BLE001 - the plant refuses it too and keeps its run
+                return self.log.note("reset", f"reset refused: {exc}")
+            threading.Thread(target=_warm, args=(sc,), daemon=True).start()
+        with self.lock:
+            self.reset_to = None if sc is None else (sc, self.link.epoch)
+
+    def _take_reset(self, buf):
+        """At the first state of a new robot run after a reset with scenario keys: that scenario's controller."""
+        try:
+            typ, n, _, epoch, _, _ = wire.peek_header(buf)
+        except wire.WireError:
+            return
+        with self.lock:
+            if self.reset_to is None:
+                return
+            sc, old = self.reset_to
+            if typ != wire.TYPE_STATE or epoch == old or n != sc.robot.N - 1:
+                return
+            self.reset_to = None
+        link = self.link
+        self.N = sc.robot.N
+        self.link = ControllerLink(self.N, sc.control_period)
+        self.link.announced, self.link.counts = link.announced, link.counts
+        self.dec, self.enc, self.zero = wire.StateDecoder(self.N), wire.CmdEncoder(self.N - 1), np.zeros(self.N - 1)
+        self.live.replace(sc)
+        self.run = ControllerRun(self.live, sc, dataclasses.replace(self.run.rate_filter, n_angles=self.N))
+        self.unpublished, self.last_tele = None, {}
+        self.say(f"reset: the next run is {sc.name} with N = {self.N}, {sc.controller}")
+
     # -- the loop --
     def loop(self):
         threading.Thread(target=self._monitor, daemon=True).start()
@@ -110,6 +166,9 @@ class ControllerNode:
                 ann, self.announces = self.announces, []
             for e, alive in ann:
                 link.announce(e, alive)
+        if self.reset_to is not None:
+            self._take_reset(buf)
+            link = self.link
         try:
             seq, t, flags, epoch, has_rates, why = read_state(self.dec, buf)
         except wire.WireError as exc:
