@@ -1,132 +1,36 @@
 """The dashboard in a real browser: Debian's chromium driven by Playwright, a real
 `snakevhc serve` process with its loop process, and real Zenoh. Effects are checked on
 the server side, through the same Zenoh keys any observer uses."""
-import os
-import pathlib
 import re
-import threading
 import time
 
 import numpy as np
 import pytest
+import support.browser as web
 
-from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.control.paths.spline import PointsPath
 
-pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
-playwright = pytest.importorskip("playwright.sync_api")
-
-from snakevhc.app.link import wire  # noqa: E402
-from snakevhc.app.link.params import request  # noqa: E402
-from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
-from snakevhc.control.paths.spline import PointsPath  # noqa: E402
-from snakevhc.sim.sensors import reconstruct_np  # noqa: E402
-
-L = 0.07
-VIEW = (1100, 760)  # fewer pixels for the software renderer
-
-
-def artifacts() -> pathlib.Path:
-    d = pathlib.Path(os.environ.get("SNAKEVHC_ARTIFACTS", "artifacts"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
-
-
-class Probe:
-    """A test-side Zenoh observer of robot 'sim': latest state, params queries."""
-
-    def __init__(self, endpoint):
-        self.session = open_session("peer", listen=[], connect=[endpoint])
-        self.keys = wire.keys("sim")
-        self.state = None
-        self.lock = threading.Lock()
-        self.sub = self.session.declare_subscriber(self.keys.state, self._on_state)
-
-    def _on_state(self, sample):
-        msg = wire.decode_state(sample.payload.to_bytes())
-        with self.lock:
-            self.state = msg
-
-    def pose(self):
-        st = self.state
-        y, _ = wire.measurement_from_state(st)
-        th, _, p, _ = reconstruct_np(st.n_joints + 1, L, y)
-        return st.t, p, st
-
-    def params(self):
-        r = request(self.session, self.keys.params, {}, 3.0)
-        assert r["ok"], r
-        return r["scenario"]
-
-    def wait(self, cond, timeout, what):
-        t_end = time.time() + timeout
-        while time.time() < t_end:
-            if self.state is not None and cond():
-                return
-            time.sleep(0.1)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+pytestmark = web.needs_chromium
 
 
 @pytest.fixture(scope="module")
 def served():
-    srv = Served(scale=20)
-    probe = None
-    try:
-        srv.__enter__()
-        assert srv.url == f"http://127.0.0.1:{srv.port}"
-        probe = Probe(srv.endpoint)
-        probe.wait(lambda: True, 60, "the first state")
+    with web.served_with_probe(scale=20) as (srv, probe):
         yield srv.url, probe, srv.proc, srv.lines
-    finally:
-        (artifacts() / "serve.log").write_text("".join(srv.lines))
-        if probe is not None:
-            probe.session.close()
-        srv.stop()
     assert srv.proc.returncode == 0, "".join(srv.lines[-40:])
 
 
 @pytest.fixture(scope="module")
 def page(served):
-    url = served[0]
-    with playwright.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            ctx = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}, accept_downloads=True)
-            pg = ctx.new_page()
-            pg.goto(url)
-            pg.get_by_text("linked").first.wait_for(timeout=60_000)
-            yield pg
-        finally:
-            browser.close()
+    with web.playwright.sync_playwright() as pw, web.open_page(pw, served[0], accept_downloads=True) as pg:
+        yield pg
 
 
 def _status_time(pg):
     txt = pg.get_by_text(re.compile(r"t = [0-9.]+ s")).first.inner_text()
     return float(re.search(r"t = ([0-9.]+) s", txt).group(1))
-
-
-def _wait_text(page, pattern, timeout=10_000):
-    """Wait until text matching pattern is visible; on timeout save a screenshot for review."""
-    try:
-        page.get_by_text(pattern).first.wait_for(timeout=timeout)
-    except playwright.Error:
-        name = re.sub(r"[^A-Za-z0-9]+", "-", getattr(pattern, "pattern", pattern))[:40]
-        page.screenshot(path=str(artifacts() / f"failure-{name}.png"))
-        raise
-
-
-def _field(pg, label):
-    """The text box of a labelled field (viser's text inputs carry no id for get_by_label)."""
-    return pg.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//input][1]//input").first
-
-
-def _fill(pg, label, value, enter=True):
-    """Enter a whole value into a field at once (as a paste does), then Enter applies it."""
-    box = _field(pg, label)
-    box.click()
-    box.fill(str(value))
-    if enter:
-        box.press("Enter")
-    return box
 
 
 def _charts(pg):
@@ -158,7 +62,7 @@ def test_plots_follow_the_window_in_robot_time(served, page):
     page.get_by_text("linked").first.wait_for(timeout=60_000)
     page.get_by_role("tab", name="Plots").click()
     _check_charts(page, "after a reload")
-    page.screenshot(path=str(artifacts() / "dashboard-plots.png"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-plots.png"))
 
 
 def test_page_loads_and_the_snake_moves(served, page):
@@ -171,25 +75,25 @@ def test_page_loads_and_the_snake_moves(served, page):
     assert np.hypot(*(p1 - p0)) > 0.01  # the centre of mass moves
     page.wait_for_timeout(1000)
     assert _status_time(page) > s0  # and the page shows it
-    page.screenshot(path=str(artifacts() / "dashboard-running.png"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-running.png"))
     assert page.get_by_role("button", name=re.compile("share", re.I)).count() == 0  # no public tunnel button
     page.get_by_role("tab", name="Analysis").click()
-    _wait_text(page, re.compile("All loops stable"))
-    page.screenshot(path=str(artifacts() / "dashboard-analysis.png"))
+    web.wait_text(page, re.compile("All loops stable"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-analysis.png"))
     page.get_by_role("tab", name="Robot").click()
-    _wait_text(page, re.compile("plant alive: yes · controller alive: yes"))
+    web.wait_text(page, re.compile("plant alive: yes · controller alive: yes"))
 
 
 def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
-    _fill(page, "K_tran [1/s]", 1.3)
+    web.fill(page, "K_tran [1/s]", 1.3)
     probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.3, 10, "K_tran = 1.3 in params")
     # an invalid value is refused with the field's range and the old value stays
-    _fill(page, "K_tran [1/s]", -2)
-    _wait_text(page, re.compile("gains.K_tran must be in"))
+    web.fill(page, "K_tran [1/s]", -2)
+    web.wait_text(page, re.compile("gains.K_tran must be in"))
     assert probe.params().get("gains", {}).get("K_tran") == 1.3
-    assert _field(page, "K_tran [1/s]").input_value() == "1.3"
+    assert web.field(page, "K_tran [1/s]").input_value() == "1.3"
     # a second tab shows the same value
     other = page.context.new_page()
     try:
@@ -200,14 +104,14 @@ def test_k_tran_typed_in_the_page_reaches_the_controller(served, page):
     finally:
         other.close()
     # a choice the analysis predicts unstable asks first; declining keeps the old value
-    _fill(page, "ε [s]", 0.0003)
-    _wait_text(page, "Predicted unstable")
-    page.screenshot(path=str(artifacts() / "dashboard-unstable-warning.png"))
+    web.fill(page, "ε [s]", 0.0003)
+    web.wait_text(page, "Predicted unstable")
+    page.screenshot(path=str(web.artifacts() / "dashboard-unstable-warning.png"))
     page.get_by_role("button", name="Keep the old value").click()
     time.sleep(0.5)
     assert probe.params().get("gains", {}).get("eps", 0.1) == 0.1  # Table II's value, unchanged
-    assert _field(page, "ε [s]").input_value() == "0.1"
-    _fill(page, "K_tran [1/s]", 0.6)
+    assert web.field(page, "ε [s]").input_value() == "0.1"
+    web.fill(page, "K_tran [1/s]", 0.6)
     probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 0.6, 10, "K_tran back to 0.6")
 
 
@@ -220,26 +124,26 @@ def test_whole_values_only_one_parser_esc_undo_and_the_change_log(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
     # scientific notation applies exactly
-    _fill(page, "K_tran [1/s]", "1e-3")
+    web.fill(page, "K_tran [1/s]", "1e-3")
     probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 0.001, 10, "K_tran = 1e-3 exactly")
-    _fill(page, "K_D [1/s]", "2.5e1")
+    web.fill(page, "K_D [1/s]", "2.5e1")
     probe.wait(lambda: probe.params().get("gains", {}).get("K_D") == 25.0, 10, "K_D = 2.5e1 exactly")
     # the rest is refused with a message, and nothing changes anywhere
     before = _gains(probe)
     for text, msg in (("1,5", "not a comma"), ("abc", "is not a number"), ("", "empty")):
-        _fill(page, "K_tran [1/s]", text)
-        _wait_text(page, re.compile(f"not applied: K_tran.*{msg}"))
+        web.fill(page, "K_tran [1/s]", text)
+        web.wait_text(page, re.compile(f"not applied: K_tran.*{msg}"))
         assert _gains(probe) == before, text
-        probe.wait(lambda: _field(page, "K_tran [1/s]").input_value() == "0.001", 10, "the applied value back")
+        probe.wait(lambda: web.field(page, "K_tran [1/s]").input_value() == "0.001", 10, "the applied value back")
     # Esc restores the applied value and applies nothing
-    box = _fill(page, "K_tran [1/s]", "7", enter=False)
+    box = web.fill(page, "K_tran [1/s]", "7", enter=False)
     box.press("Escape")
     page.wait_for_function("() => true")
     probe.wait(lambda: box.input_value() == "0.001", 10, "Esc restoring 0.001 in the field")
     box.press("Tab")  # leaving the field after Esc applies nothing either
     assert _gains(probe) == before
     # typing 12 slowly applies exactly one change, to 12
-    box = _field(page, "K_D [1/s]")
+    box = web.field(page, "K_D [1/s]")
     box.click()
     box.press("Control+a")
     box.press_sequentially("12", delay=700)
@@ -257,15 +161,15 @@ def test_whole_values_only_one_parser_esc_undo_and_the_change_log(served, page):
     page.get_by_role("tab", name="Changes").click()
     for row in ("gains.K_tran: 0.6 → 0.001", "gains.K_D: 10 → 25", "gains.K_D: 25 → 12", "gains.K_D: 12 → 25",
                 "gains.K_D: 25 → 10", "gains.K_tran: 0.001 → 0.6"):
-        _wait_text(page, row)
+        web.wait_text(page, row)
     cells = page.locator("td").all_inner_texts()
     assert sum(c.strip() == "gains.K_D: 25 → 12" for c in cells) == 1, cells
     assert not any(re.fullmatch(r"gains\.K_D: 25 → 1", c.strip()) for c in cells), cells  # never a prefix
     assert sum("(undo)" in c for c in cells) == 3, cells
-    page.screenshot(path=str(artifacts() / "dashboard-change-log.png"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-change-log.png"))
 
 
-def _click_world(page, pts, centre=(VIEW[0] // 2, VIEW[1] // 2), px_per_m=40):
+def _click_world(page, pts, centre=(web.VIEW[0] // 2, web.VIEW[1] // 2), px_per_m=40):
     """Click each point; the software-rendered page (~4 frames/s) can miss a click, so each
     is checked in the draw-mode line ("k points") and repeated once if it was missed."""
     for k, (x, y) in enumerate(pts, start=1):
@@ -275,7 +179,7 @@ def _click_world(page, pts, centre=(VIEW[0] // 2, VIEW[1] // 2), px_per_m=40):
             try:
                 page.get_by_text(re.compile(rf"; {k} points\.")).first.wait_for(timeout=3000)
                 break
-            except playwright.Error:
+            except web.playwright.Error:
                 print(f"click {k} missed (attempt {attempt + 1})")
                 continue
         else:
@@ -289,8 +193,8 @@ def test_invalid_drawing_is_refused_and_the_old_path_stays(served, page):
     page.get_by_label("Draw mode").check()
     _click_world(page, [(-2, -2), (2, 2), (2, -2), (-2, 2)])  # a bow tie crosses itself
     page.get_by_role("button", name="Closed").click()
-    _wait_text(page, re.compile("refused: .*crosses itself"))
-    page.screenshot(path=str(artifacts() / "dashboard-drawing-refused.png"))
+    web.wait_text(page, re.compile("refused: .*crosses itself"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-drawing-refused.png"))
     assert page.get_by_role("button", name="Apply drawn path").is_disabled()
     assert probe.params()["path"] == before
     page.get_by_role("button", name="Clear").click()
@@ -305,8 +209,8 @@ def test_a_closed_path_drawn_by_clicking_is_followed(served, page):
     rad = 2.6 + 0.3 * np.cos(2 * ang)
     _click_world(page, list(zip(rad * np.cos(ang), rad * np.sin(ang))))
     page.get_by_role("button", name="Closed").click()
-    _wait_text(page, re.compile("preview: closed path through 8 points"))
-    page.screenshot(path=str(artifacts() / "dashboard-drawing-preview.png"))
+    web.wait_text(page, re.compile("preview: closed path through 8 points"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-drawing-preview.png"))
     page.get_by_role("button", name="Apply drawn path").click()
     probe.wait(lambda: probe.params()["path"].get("kind") == "points", 10, "the drawn path in params")
     table = probe.params()["path"]
@@ -314,7 +218,7 @@ def test_a_closed_path_drawn_by_clicking_is_followed(served, page):
     path = PointsPath(tuple(map(tuple, table["points"])), True)
     assert 0.8 < path.min_radius_of_curvature and 8 < path.length < 25  # the clicks became world points
     page.get_by_role("tab", name="Sim").click()
-    _select(page, "Time scale", "as fast as possible")
+    web.select(page, "Time scale", "as fast as possible")
     t_start = probe.pose()[0]
     dists = []
 
@@ -331,13 +235,8 @@ def test_a_closed_path_drawn_by_clicking_is_followed(served, page):
     # it stays on it: distance small over the last 20 s of sim time
     tail = [d for dt, d in dists if dt > dists[-1][0] - 20.0]
     assert max(tail) < 0.35
-    page.screenshot(path=str(artifacts() / "dashboard-drawn-path-followed.png"))
-    _select(page, "Time scale", "20×")
-
-
-def _select(page, label, option):
-    page.get_by_label(label).click()
-    page.get_by_role("option", name=option).click()
+    page.screenshot(path=str(web.artifacts() / "dashboard-drawn-path-followed.png"))
+    web.select(page, "Time scale", "20×")
 
 
 def test_reset_with_a_new_number_of_links(served, page):
@@ -351,11 +250,11 @@ def test_reset_with_a_new_number_of_links(served, page):
     # lift it for this run (a robot-side rule, not the page's)
     r = request(probe.session, probe.keys.params, {"set": {"limits.phi0_max": 10.0}}, 3.0)
     assert r["ok"], r
-    _fill(page, "N links (on reset)", 6)
-    _select(page, "Controller (on reset)", "pd")
+    web.fill(page, "N links (on reset)", 6)
+    web.select(page, "Controller (on reset)", "pd")
     page.get_by_role("button", name="Reset", exact=True).click()
     probe.wait(lambda: probe.state.n_joints == 5 and probe.state.t == 0.0, 15, "a 6-link run at t = 0")
-    _wait_text(page, re.compile("paused — press Play"))
+    web.wait_text(page, re.compile("paused — press Play"))
     t, p, _ = probe.pose()
     assert np.hypot(p[0] + 4.0, p[1] - 1.0) < 1e-9  # back at the start p(0) = (-4, 1)
     assert probe.params()["robot"]["N"] == 6 and probe.params()["controller"] == "pd"
@@ -363,33 +262,33 @@ def test_reset_with_a_new_number_of_links(served, page):
     probe.wait(lambda: probe.state.t > 1.0 and probe.state.n_joints == 5, 15, "the 6-link run moving")
     # PD selected: its gains are editable, reach params, and Analysis shows the PD loop
     page.get_by_role("tab", name="Gains").click()
-    _fill(page, "PD k_d [N m s/rad]", "0.3")
+    web.fill(page, "PD k_d [N m s/rad]", "0.3")
     probe.wait(lambda: probe.params().get("pd", {}).get("k_d") == 0.3, 10, "pd.k_d = 0.3 in params")
-    _fill(page, "PD α [deg]", "35")
+    web.fill(page, "PD α [deg]", "35")
     probe.wait(lambda: abs(probe.params().get("pd", {}).get("alpha", 0) - np.radians(35)) < 1e-12, 10, "pd.alpha = 35°")
     page.get_by_role("tab", name="Analysis").click()
-    _wait_text(page, re.compile("PD joint \\(64\\)"))
-    page.screenshot(path=str(artifacts() / "dashboard-pd-analysis.png"))
+    web.wait_text(page, re.compile("PD joint \\(64\\)"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-pd-analysis.png"))
     # back to VHC (6 links) for the tests that follow
     page.get_by_role("tab", name="Sim").click()
-    _select(page, "Controller (on reset)", "vhc")
+    web.select(page, "Controller (on reset)", "vhc")
     page.get_by_role("button", name="Reset", exact=True).click()
     probe.wait(lambda: probe.params()["controller"] == "vhc" and probe.state.t > 1.0, 20, "a VHC run moving")
-    page.screenshot(path=str(artifacts() / "dashboard-reset-6-links.png"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-reset-6-links.png"))
 
 
 def test_divergence_stops_the_robot_is_explained_and_reset_in_one_click(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Gains").click()
-    _fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
-    _wait_text(page, "Predicted unstable")
+    web.fill(page, "K_D [1/s]", 2500)  # K_D T > 2: the sampled shape loop is unstable
+    web.wait_text(page, "Predicted unstable")
     page.get_by_role("button", name="Apply anyway").click()
-    _wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s"), timeout=20_000)
+    web.wait_text(page, re.compile(r"run diverged at t = [0-9.]+ s"), timeout=20_000)
     probe.wait(lambda: probe.state.flags & wire.DIVERGED, 10, "the robot's DIVERGED flag")
     t_div = probe.state.t
     time.sleep(0.5)
     assert probe.state.flags & wire.DIVERGED and probe.state.t == t_div  # robot time stopped, zero torque held
-    page.screenshot(path=str(artifacts() / "dashboard-diverged.png"))
+    page.screenshot(path=str(web.artifacts() / "dashboard-diverged.png"))
     page.get_by_role("button", name="Reset after divergence").click()
     probe.wait(lambda: not probe.state.flags & (wire.DIVERGED | wire.PAUSED) and probe.state.t > 0.5, 20,
                "a fresh run going")
@@ -434,19 +333,13 @@ def test_scenario_saved_with_the_drawn_path_and_loaded_back(served, page, tmp_pa
     probe.wait(lambda: probe.state.epoch != e0, 30, "the reset that loading does")
 
 
-def _cm_speed(probe):
-    _, _, st = probe.pose()
-    y, _ = wire.measurement_from_state(st)
-    return float(np.hypot(*reconstruct_np(st.n_joints + 1, L, y)[3]))
-
-
 def test_estop_from_the_keyboard_on_any_tab_then_reset(served, page):
     _, probe, _, _ = served
     page.get_by_role("tab", name="Plots").click()  # E-STOP is above the tabs
     page.keyboard.press("Space")
     probe.wait(lambda: probe.state.flags & wire.ESTOP, 10, "the robot's e-stop flag")
-    _wait_text(page, "E-STOPPED")
-    page.screenshot(path=str(artifacts() / "dashboard-estopped.png"))
+    web.wait_text(page, "E-STOPPED")
+    page.screenshot(path=str(web.artifacts() / "dashboard-estopped.png"))
     page.get_by_role("tab", name="Sim").click()
     page.get_by_role("button", name="Reset", exact=True).click()
     probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.PAUSED | wire.DIVERGED) and probe.state.t > 1.0,
@@ -461,7 +354,7 @@ def test_estop_brings_the_snake_to_rest_and_never_reads_as_divergence(served, pa
         t0 = probe.state.t
         probe.wait(lambda: probe.state.t > t0 + 60.0 or probe.state.flags & wire.DIVERGED, 30, "60 s of robot time")
         assert not probe.state.flags & wire.DIVERGED
-        probe.wait(lambda: _cm_speed(probe) < 1e-3, 30, "the snake at rest (|p_dot| < 1 mm/s)")
+        probe.wait(lambda: probe.cm_speed() < 1e-3, 30, "the snake at rest (|p_dot| < 1 mm/s)")
         assert page.get_by_text(re.compile("run diverged")).count() == 0
     finally:  # whatever the loop did, the next test gets a fresh run
         page.get_by_role("tab", name="Sim").click()

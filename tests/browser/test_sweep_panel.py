@@ -1,30 +1,21 @@
 """The Sweep tab in a real browser: a 3x3 sweep started from the page runs on a real Dask
 LocalCluster inside the served dashboard, the heat map completes, and a clicked cell's gains
 reach the live loop through ``params`` (checked over Zenoh, as any observer would)."""
-import os
-import pathlib
 import re
 import time
 
 import numpy as np
-import pytest
+import support.browser as web
 
 from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+from snakevhc.app.link import wire
+from snakevhc.app.link.params import request
+from snakevhc.app.link.zenoh.session import open_session
 
-pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
-playwright = pytest.importorskip("playwright.sync_api")
-
-from snakevhc.app.link import wire  # noqa: E402
-from snakevhc.app.link.params import request  # noqa: E402
-from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
-
-VIEW = (1100, 760)
-
-
-def _artifacts() -> pathlib.Path:
-    d = pathlib.Path(os.environ.get("SNAKEVHC_ARTIFACTS", "artifacts"))
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+pytestmark = web.needs_chromium
+playwright = web.playwright
+VIEW = web.VIEW
+_artifacts = web.artifacts
 
 
 def _params(session, timeout=120.0):

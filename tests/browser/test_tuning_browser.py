@@ -4,110 +4,35 @@ a shadow run's prediction overlaid before it is applied, and the applied run pas
 Debian's chromium driven by Playwright, a real `snakevhc serve` with its loop process, real Zenoh.
 The charts are read through viser's uPlot testpoints; the loop through the same Zenoh keys any observer uses."""
 import math
-import os
 import re
-import threading
 import time
 
 import numpy as np
 import pytest
+import support.browser as web
 
-from snakevhc.app.bench.served import CHROMIUM, CHROMIUM_ARGS, Served
+from snakevhc.app.bench.served import Served
+from snakevhc.app.link import wire
 
-pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="needs Debian's chromium at /usr/bin/chromium")
-playwright = pytest.importorskip("playwright.sync_api")
-
-from snakevhc.app.link import wire  # noqa: E402
-from snakevhc.app.link.params import request  # noqa: E402
-from snakevhc.app.link.zenoh.session import open_session  # noqa: E402
-
-VIEW = (1100, 760)
-
-
-class Probe:
-    """A test-side Zenoh observer of robot 'sim': latest state, the history rows, params."""
-
-    def __init__(self, endpoint):
-        self.session = open_session("peer", listen=[], connect=[endpoint])
-        self.keys = wire.keys("sim")
-        self.state, self.rows = None, []
-        self.lock = threading.Lock()
-        self.subs = [self.session.declare_subscriber(self.keys.state, self._on_state),
-                     self.session.declare_subscriber(self.keys.history, self._on_history)]
-
-    def _on_state(self, sample):
-        msg = wire.decode_state(sample.payload.to_bytes())
-        with self.lock:
-            self.state = msg
-
-    def _on_history(self, sample):
-        *_, rows = wire.decode_history(sample.payload.to_bytes())
-        with self.lock:
-            self.rows.extend(rows.tolist())
-
-    def params(self):
-        r = request(self.session, self.keys.params, {}, 3.0)
-        assert r["ok"], r
-        return r["scenario"]
-
-    def wait(self, cond, timeout, what):
-        t_end = time.time() + timeout
-        while time.time() < t_end:
-            if self.state is not None and cond():
-                return
-            time.sleep(0.1)
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+pytestmark = web.needs_chromium
 
 
 @pytest.fixture(scope="module")
 def served():
-    srv = Served(scale=20)
-    probe = None
-    try:
-        srv.__enter__()
-        probe = Probe(srv.endpoint)
-        probe.wait(lambda: True, 60, "the first state")
-        yield srv, probe
-    finally:
-        if probe is not None:
-            probe.session.close()
-        srv.stop()
+    with web.served_with_probe(scale=20, log="serve-tuning.log") as sp:
+        yield sp
 
 
 @pytest.fixture(scope="module")
 def pw():
-    with playwright.sync_playwright() as p:  # one per module: the sync API does not nest
+    with web.playwright.sync_playwright() as p:  # one per module: the sync API does not nest
         yield p
 
 
 @pytest.fixture(scope="module")
 def page(served, pw):
-    browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-    try:
-        pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
-        pg.goto(served[0].url)
-        pg.get_by_text("linked").first.wait_for(timeout=60_000)
+    with web.open_page(pw, served[0].url) as pg:
         yield pg
-    finally:
-        browser.close()
-
-
-def _field(pg, label):
-    return pg.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::*[.//input][1]//input").first
-
-
-def _fill(pg, label, value, enter=True):
-    box = _field(pg, label)
-    box.click()
-    box.fill(str(value))
-    if enter:
-        box.press("Enter")
-    return box
-
-
-def _select(page, label, option):
-    page.get_by_label(label).click()
-    page.get_by_role("option", name=option).click()
 
 
 def _first_chart(pg):
@@ -139,7 +64,7 @@ def test_a_pinned_run_and_the_current_one_after_a_gain_change_are_two_traces(ser
     c = _wait_chart(page, lambda c: c[0] == ["t [s]", "h", "h (ref 1)"] and c[1][2] > 10, "the reference trace")
     assert c[1][1] > 10  # both traces drawn
     page.get_by_role("tab", name="Gains").click()
-    _fill(page, "K_tran [1/s]", 1.0)
+    web.fill(page, "K_tran [1/s]", 1.0)
     probe.wait(lambda: probe.params().get("gains", {}).get("K_tran") == 1.0, 15, "K_tran = 1.0 in params")
     t_pin = probe.state.t
     page.get_by_role("tab", name="Sim").click()  # a fresh run with the new gain, compared at the same robot time
@@ -147,7 +72,7 @@ def test_a_pinned_run_and_the_current_one_after_a_gain_change_are_two_traces(ser
     probe.wait(lambda: probe.state.t < t_pin, 20, "the new run")
     page.get_by_role("tab", name="Plots").click()
     page.get_by_text(re.compile(r"K_tran 0\.6 → 1")).first.wait_for(timeout=20_000)  # named by what differs
-    _select(page, "Window", "whole run")
+    web.select(page, "Window", "whole run")
     c = _wait_chart(page, lambda c: len(c[0]) == 3 and c[1][1] > 10 and c[1][2] > 10, "two traces after the change")
     both = [i for i, x in enumerate(c[2]) if x > 1.0]
     assert both  # the two runs overlap in robot time: the overlay is drawn where both have samples
@@ -156,7 +81,7 @@ def test_a_pinned_run_and_the_current_one_after_a_gain_change_are_two_traces(ser
     page.locator("th", has_text="K_tran 0.6 → 1").first.wait_for(timeout=20_000)
     page.get_by_role("button", name="Unpin").click()
     _wait_chart(page, lambda c: c[0] == ["t [s]", "h"], "one trace after unpinning")
-    _select(page, "Window", "last 20 s")
+    web.select(page, "Window", "last 20 s")
 
 
 def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_it(served, page):
@@ -165,8 +90,8 @@ def test_a_prediction_is_overlaid_before_it_applies_and_the_applied_run_follows_
     page.get_by_role("button", name="Pause").click()
     probe.wait(lambda: probe.state.flags & wire.PAUSED, 15, "the loop paused")
     page.get_by_role("tab", name="Plots").click()
-    _fill(page, "Proposed change", "K_tran = 1.5", enter=False)
-    _fill(page, "Horizon [s robot time]", 5)
+    web.fill(page, "Proposed change", "K_tran = 1.5", enter=False)
+    web.fill(page, "Horizon [s robot time]", 5)
     page.get_by_role("button", name="Predict", exact=True).click()
     c = _wait_chart(page, lambda c: c[0][-1] == "h (pred)" and c[1][-1] > 50, "the prediction overlay", 90)
     page.get_by_text(re.compile("model prediction")).first.wait_for(timeout=5_000)  # the page says what it is
@@ -226,19 +151,19 @@ def test_a_replayed_recording_scrubs_to_its_marked_gain_change(tmp_path, pw):
     probe = None
     try:
         with Served("--no-sim", "--connect", ep, scale=1) as srv:
-            probe = Probe(ep)
+            probe = web.Probe(ep)
             status = {}
             probe.subs.append(probe.session.declare_subscriber(
                 probe.keys.status, lambda s: status.update(wire.decode_status(s.payload.to_bytes()))))
             probe.wait(lambda: status.get("mode") == "replay", 60, f"the replay's status ({status})")
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = pw.chromium.launch(executable_path=web.CHROMIUM, args=web.CHROMIUM_ARGS)
             try:
-                pg = browser.new_context(viewport={"width": VIEW[0], "height": VIEW[1]}).new_page()
+                pg = browser.new_context(viewport={"width": web.VIEW[0], "height": web.VIEW[1]}).new_page()
                 pg.goto(srv.url)
                 pg.get_by_role("tab", name="Plots").click()
                 pg.get_by_text(re.compile(r"Replaying \*?\*?tuning\.mcap|Replaying tuning\.mcap")).first.wait_for(
                     timeout=60_000)
-                _select(pg, "Go to mark", "1. t = 15.00 s · K_tran 0.6 → 1")
+                web.select(pg, "Go to mark", "1. t = 15.00 s · K_tran 0.6 → 1")
                 pg.get_by_role("button", name="Go to this mark").click()
                 # the replay jumped to just before the change, and the mark is drawn on the plots
                 probe.wait(lambda: 13.5 <= (status.get("t_rec") or 0) <= 14.5, 30, "the replay at the mark")
