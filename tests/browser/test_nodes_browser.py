@@ -1,0 +1,189 @@
+"""The run controls in nodes mode, in a real browser: `snakevhc serve --sim-mode nodes-realtime` runs the real
+`snakevhc plant` and `snakevhc controller` processes over Zenoh, Debian's chromium drives the page with the
+mouse and keyboard, and every claim is checked against the robot's own messages (state flags and t, the
+controller's `params` and `telemetry`), as any observer on the bus would see them.
+
+Pause, step, reset with a new N and controller, and e-stop must mean in nodes mode what they mean in the
+local loop, and the page must say what the robot does (its flags, not what the page sent). One mode is
+run: nodes-realtime is the mode a real robot runs in (the plant keeps its own clock; lockstep's event
+semantics are pinned bit for bit against `run` by tests/process/test_cross_mode.py), and a second served
+dashboard would add about as much time again to the suite.
+"""
+import math
+import re
+import time
+
+import numpy as np
+import pytest
+import support.browser as web
+
+from snakevhc.app.dashboard.numbers import format_metric
+from snakevhc.app.link import wire
+from snakevhc.app.scenario import from_dict
+
+pytestmark = [web.needs_chromium, pytest.mark.slow]
+STATUS = re.compile(r"t = \S+ s · ")  # the status line above the tabs
+
+
+@pytest.fixture(scope="module")
+def served():
+    with web.served_with_probe("--sim-mode", "nodes-realtime", scale=1, log="serve-nodes.log") as sp:
+        yield sp
+
+
+@pytest.fixture(scope="module")
+def page(served):
+    srv, _ = served
+    with web.playwright.sync_playwright() as pw, web.open_page(pw, srv.url) as pg:
+        yield pg
+
+
+def _scenario(probe: web.Probe):
+    """The scenario the controller runs, from its ``params`` (raw tables hold only what differs from defaults)."""
+    return from_dict(probe.params())
+
+
+def _status(page) -> str:
+    return page.get_by_text(STATUS).first.inner_text()
+
+
+def _settled(probe: web.Probe, hold=1.0, timeout=60.0):
+    """The robot's time once it stands still: at least 5 new states over >= hold s of wall time, all at one t."""
+    t_end = time.time() + timeout
+    while time.time() < t_end:
+        t0, n0, w0 = probe.state.t, probe.n_state, time.time()
+        while time.time() - w0 < hold or probe.n_state < n0 + 5:
+            time.sleep(0.1)
+            if probe.state.t != t0 or time.time() > t_end:
+                break
+        else:
+            return t0
+    raise AssertionError(f"robot time did not stand still within {timeout} s")
+
+
+def _chart_last(page, label):
+    """The newest finite values (up to 5) of the chart series `label` on the Plots tab (viser's uPlot testpoints)."""
+    return page.evaluate("""(label) => { const us = Object.values((window.__viserTestpoints || {}).uplots || {});
+        for (const u of us) { const i = u.chart.series.findIndex(s => s.label === label); if (i < 1) continue;
+            const ys = Array.from(u.chart.data[i]).filter(v => v != null && isFinite(v)); return ys.slice(-5); }
+        return null; }""", label)
+
+
+def test_pause_stops_robot_time_and_the_page_says_paused_from_the_robots_flag(served, page):
+    _, probe = served
+    probe.wait(lambda: not probe.state.flags & wire.PAUSED, 60, "the robot running")
+    t_run = probe.state.t
+    probe.wait(lambda: probe.state.t > t_run + 0.5, 60, "robot time advancing")  # running before the pause
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Pause").click()
+    probe.wait(lambda: probe.state.flags & wire.PAUSED, 15, "the robot's PAUSED flag")
+    t_p = _settled(probe)
+    assert probe.state.flags & wire.PAUSED and probe.state.t == t_p
+    # params answers from the controller while the plant holds: robot time still the same afterwards
+    assert _scenario(probe).robot.N == 10
+    assert probe.state.t == t_p
+    # the page: "paused" in the status line, at the robot's own t, and in the Robot tab's flags
+    want = f"t = {format_metric(t_p, ' s')} · paused"
+    page.wait_for_function("(w) => document.body.innerText.includes(w)", arg=want, timeout=20_000)
+    assert "running" not in _status(page).split("·")[3]
+    page.get_by_role("tab", name="Robot").click()
+    web.wait_text(page, re.compile(r"e-stop off · PAUSED"), timeout=20_000)
+    assert wire.flag_names(probe.state.flags).count("paused") == 1
+    page.screenshot(path=str(web.artifacts() / "nodes-paused.png"))
+
+
+def test_step_advances_robot_time_by_0_1_s_and_stays_paused(served, page):
+    _, probe = served
+    T = _scenario(probe).control_period
+    t0 = _settled(probe)
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Step 0.1 s").click()
+    probe.wait(lambda: probe.state.t > t0 and probe.state.flags & wire.PAUSED, 30, "the step taken, paused again")
+    t1 = _settled(probe)
+    assert abs((t1 - t0) - 0.1) <= T + 1e-9, (t0, t1)
+    assert probe.state.flags & wire.PAUSED
+    want = f"t = {format_metric(t1, ' s')} · paused"
+    page.wait_for_function("(w) => document.body.innerText.includes(w)", arg=want, timeout=20_000)
+
+
+def test_reset_with_6_links_and_pd_gives_a_6_link_pd_run(served, page):
+    _, probe = served
+    e0 = probe.state.epoch
+    page.get_by_role("tab", name="Sim").click()
+    web.fill(page, "N links (on reset)", 6)
+    web.select(page, "Controller (on reset)", "pd")
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: probe.state.epoch != e0 and probe.state.n_joints == 5, 30, "a new 6-link robot run")
+    assert probe.state.t == 0.0 and probe.state.flags & wire.PAUSED  # paused before: paused after
+    # the controller runs that scenario (params is the controller's in nodes mode)
+    probe.wait(lambda: (lambda sc: (sc.robot.N, sc.controller))(_scenario(probe)) == (6, "pd"), 30,
+               "params: N = 6, controller pd")
+    web.wait_text(page, re.compile("paused — press Play"), timeout=20_000)
+    page.wait_for_function("() => /t = 0 s · paused.* · PD/.test(document.body.innerText)", timeout=20_000)
+    _, p0, _ = probe.pose()
+    page.get_by_role("button", name="Play").click()
+    probe.wait(lambda: not probe.state.flags & wire.PAUSED, 15, "the robot running")
+    probe.wait(lambda: probe.state.t > 3.0 or probe.state.flags & wire.DIVERGED, 60, "3 s of the 6-link run")
+    assert not probe.state.flags & (wire.DIVERGED | wire.ESTOP | wire.WATCHDOG_TRIPPED), \
+        wire.flag_names(probe.state.flags)
+    t, p, st = probe.pose()
+    assert st.n_joints == 5 and np.hypot(*(p - p0)) > 0.01  # it moves: the controller answers the 5-joint states
+    # the controller's telemetry is of this run: torques applied, on the state it was sent
+    probe.wait(lambda: probe.tele is not None and probe.tele.values["u_norm"] > 0, 10, "controller telemetry: torques")
+    sc = _scenario(probe)
+    assert (sc.robot.N, sc.controller) == (6, "pd")
+    page.wait_for_function("() => /· running.* · PD/.test(document.body.innerText)", timeout=20_000)
+    page.screenshot(path=str(web.artifacts() / "nodes-6-link-pd.png"))
+
+
+def _speeds(page, probe):
+    """(state |p_dot|, telemetry v_t, the page's newest v_t values, the page's |p_dot| in m/s)."""
+    shown = _chart_last(page, "v_t") or [math.inf]
+    m = re.search(r"\|ṗ\| = ([0-9.]+) mm/s", _status(page))
+    return (probe.cm_speed(), abs(probe.tele.values["v_t"]), max(abs(v) for v in shown),
+            float(m.group(1)) * 1e-3 if m else math.inf)
+
+
+def test_estop_the_page_shows_the_snake_coming_to_rest(served, page):
+    """Zero torque: viscous ground friction alone (c_t, c_n of Table I) brings the free snake to rest,
+    |p_dot| ~ exp(-t c_t / m), about a factor 0.6 per second of robot time, from ~2 cm/s to under 1 mm/s
+    in ~8 s (the same plant run in-process). 90 s of wall time leaves room for a loaded machine."""
+    _, probe = served
+    probe.wait(lambda: probe.state.t > 3.0 and not probe.state.flags & wire.PAUSED, 30, "the run moving")
+    page.get_by_role("tab", name="Plots").click()  # E-STOP is above the tabs; the v_t chart is on Plots
+    page.wait_for_function("() => Object.values((window.__viserTestpoints || {}).uplots || {}).length >= 6",
+                           timeout=60_000)
+    page.get_by_role("button", name="E-STOP (Space)").click()
+    probe.wait(lambda: probe.state.flags & wire.ESTOP, 15, "the robot's ESTOP flag")
+    web.wait_text(page, "E-STOPPED", timeout=20_000)
+    t_stop = probe.state.t
+    assert probe.cm_speed() > 1e-3  # it was moving: there is something to come to rest
+    seen = []
+
+    def at_rest():
+        assert not probe.state.flags & wire.DIVERGED, "an e-stopped robot diverged"
+        s = _speeds(page, probe)
+        seen.append((round(probe.state.t - t_stop, 2),) + tuple(round(x * 1e3, 2) for x in s))
+        return max(s) < 1e-3
+
+    try:
+        probe.wait(at_rest, 90, "the snake at rest on the bus and on the page (|p_dot|, v_t < 1 mm/s)")
+    finally:
+        print("t since e-stop [s], |p_dot| state, |v_t| telemetry, page v_t, page |p_dot| [mm/s]:", seen[::10])
+        page.screenshot(path=str(web.artifacts() / "nodes-estopped.png"))
+    assert probe.state.flags & wire.ESTOP and not probe.state.flags & wire.DIVERGED
+    assert page.get_by_text(re.compile("run diverged")).count() == 0
+    assert "E-STOPPED" in _status(page)
+
+
+def test_reset_after_an_estop_runs_again_and_space_estops_it(served, page):
+    _, probe = served
+    page.get_by_role("tab", name="Sim").click()
+    page.get_by_role("button", name="Reset", exact=True).click()  # after an e-stop: a fresh run, running
+    probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.PAUSED) and probe.state.t > 1.0, 30,
+               "a fresh run moving after the e-stop")
+    assert probe.state.n_joints == 5 and _scenario(probe).controller == "pd"  # a plain reset keeps N and PD
+    page.get_by_role("tab", name="Plots").click()  # a tab has the focus, not a text field
+    page.keyboard.press("Space")
+    probe.wait(lambda: probe.state.flags & wire.ESTOP, 15, "the robot's ESTOP flag from the keyboard")
+    web.wait_text(page, "E-STOPPED", timeout=20_000)
