@@ -2,7 +2,9 @@
 
 The history of the run (plots, exports) is kept in ROBOT time: from the loop's ``history``
 messages (rows sampled every few periods by the loop) when it publishes them, else from
-telemetry rows, one per new robot time (a paused loop's repeats are not rows). A new epoch
+telemetry rows, one per new robot time (a paused loop's repeats are not rows). Telemetry of the
+robot's own loop (the state's epoch) carries robot time; a separate controller's carries its own
+clock, so its rows take the robot time of the state they answer (``state_seq``). A new epoch
 or a robot time going backwards starts a new run. The history is bounded: when full, its
 older half is thinned by two, so a long session keeps the whole run at a coarser step.
 """
@@ -23,6 +25,7 @@ from snakevhc.sim.sensors import reconstruct_np
 
 HIST_MAX = 120_000  # rows kept (31 float64 each: ~30 MB); beyond it the older half is thinned
 HIST_FIELDS = HISTORY_FIELDS
+SEQ_KEEP = 4096      # recent states' (robot t, epoch) by seq, for telemetry of a separate controller
 
 
 class Observer:
@@ -34,6 +37,7 @@ class Observer:
         self.lock = threading.Lock()
         self.state = None          # latest StateMsg
         self.state_wall = 0.0      # perf_counter() when it arrived
+        self._seq_t = {}           # seq -> (robot t, epoch) of the last SEQ_KEEP states
         self.n_state = 0           # state messages received (for rates)
         self.n_tele = 0
         self.bad = 0
@@ -70,6 +74,9 @@ class Observer:
             self.state = msg
             self.state_wall = time.perf_counter()
             self.n_state += 1
+            self._seq_t[msg.seq] = (msg.t, msg.epoch)
+            if len(self._seq_t) > SEQ_KEEP:
+                del self._seq_t[next(iter(self._seq_t))]
 
     def _on_tele(self, sample):
         try:
@@ -80,8 +87,21 @@ class Observer:
         with self.lock:
             self.tele = msg
             self.n_tele += 1
-            if self.rows_source == "telemetry":
-                self._add_rows(msg.epoch, np.array([[msg.t] + [msg.values[k] for k in wire.TELEMETRY_FIELDS]]))
+            at = self._robot_time(msg) if self.rows_source == "telemetry" else None
+            if at is not None:
+                self._add_rows(at[1], np.array([[at[0]] + [msg.values[k] for k in wire.TELEMETRY_FIELDS]]))
+
+    def _robot_time(self, msg):
+        """(robot t, robot epoch) of a telemetry message, or None if the state it answers is not known
+        or is of an earlier robot run (a late message from before a reset)."""
+        st = self.state
+        if st is None:
+            return None
+        if msg.epoch == st.epoch:  # the robot's own loop: its t is robot time
+            return msg.t, msg.epoch
+        seq = msg.values.get("state_seq", math.nan)
+        at = self._seq_t.get(int(seq)) if math.isfinite(seq) and seq >= 0 else None
+        return at if at is not None and at[1] == st.epoch else None
 
     def _on_history(self, sample):
         try:

@@ -34,7 +34,11 @@ def served():
 @pytest.fixture(scope="module")
 def page(served):
     srv, _ = served
-    with web.playwright.sync_playwright() as pw, web.open_page(pw, srv.url) as pg:
+    with web.playwright.sync_playwright() as pw, web.open_page(pw, srv.url, linked=180) as pg:
+        # a loaded 2-core machine with software WebGL can leave a click unanswered for tens of seconds: wait longer
+        # than playwright's 30 s, and ask for fewer snake poses (the page's own option for software renderers)
+        pg.set_default_timeout(120_000)
+        web.select(pg, "Scene updates", "2 Hz")
         yield pg
 
 
@@ -59,6 +63,15 @@ def _settled(probe: web.Probe, hold=1.0, timeout=60.0):
         else:
             return t0
     raise AssertionError(f"robot time did not stand still within {timeout} s")
+
+
+def _chart_x_last(page, label):
+    """The x of the newest sample of the chart series `label` (viser's uPlot testpoints), or None."""
+    return page.evaluate("""(label) => { const us = Object.values((window.__viserTestpoints || {}).uplots || {});
+        for (const u of us) { const i = u.chart.series.findIndex(s => s.label === label); if (i < 1) continue;
+            const x = u.chart.data[0], y = u.chart.data[i];
+            for (let k = x.length - 1; k >= 0; k--) if (y[k] != null && isFinite(y[k])) return x[k]; }
+        return null; }""", label)
 
 
 def _chart_last(page, label):
@@ -104,6 +117,20 @@ def test_step_advances_robot_time_by_0_1_s_and_stays_paused(served, page):
     assert probe.state.flags & wire.PAUSED
     want = f"t = {format_metric(t1, ' s')} · paused"
     page.wait_for_function("(w) => document.body.innerText.includes(w)", arg=want, timeout=20_000)
+    # the plots are in robot time too: over the whole run the newest sample is at the robot's t (the controller's
+    # telemetry comes every 10 periods and carries its own clock; the page places it at the state it answers)
+    page.get_by_role("tab", name="Plots").click()
+    web.select(page, "Window", "whole run")
+    x_last = None
+    t_end = time.time() + 60
+    while time.time() < t_end:
+        x_last = _chart_x_last(page, "h")
+        if x_last is not None and t1 - 10 * T - 1e-9 <= x_last <= t1 + 1e-9:
+            break
+        page.wait_for_timeout(500)
+    else:
+        raise AssertionError(f"the page's newest h sample is at t = {x_last}, the robot's t is {t1}")
+    web.select(page, "Window", "last 20 s")
 
 
 def test_reset_with_6_links_and_pd_gives_a_6_link_pd_run(served, page):
@@ -147,17 +174,26 @@ def _speeds(page, probe):
 def test_estop_the_page_shows_the_snake_coming_to_rest(served, page):
     """Zero torque: viscous ground friction alone (c_t, c_n of Table I) brings the free snake to rest,
     |p_dot| ~ exp(-t c_t / m), about a factor 0.6 per second of robot time, from ~2 cm/s to under 1 mm/s
-    in ~8 s (the same plant run in-process). 90 s of wall time leaves room for a loaded machine."""
+    in ~8 s (the same plant run in-process). 90 s of wall time leaves room for a loaded machine.
+
+    A fresh run is e-stopped a few seconds in: a real-time loop on an overloaded machine (watchdog trips, late
+    commands) is a delayed loop, and a long PD run under such delays can diverge before any e-stop."""
     _, probe = served
-    probe.wait(lambda: probe.state.t > 3.0 and not probe.state.flags & wire.PAUSED, 30, "the run moving")
+    page.get_by_role("tab", name="Sim").click()
+    e0 = probe.state.epoch
+    page.get_by_role("button", name="Reset", exact=True).click()
+    probe.wait(lambda: probe.state.epoch != e0 and not probe.state.flags & wire.PAUSED, 30, "a fresh run, running")
     page.get_by_role("tab", name="Plots").click()  # E-STOP is above the tabs; the v_t chart is on Plots
     page.wait_for_function("() => Object.values((window.__viserTestpoints || {}).uplots || {}).length >= 6",
-                           timeout=60_000)
+                           timeout=120_000)
+    probe.wait(lambda: probe.state.t > 3.0, 60, "3 s of the fresh run")
+    assert probe.state.n_joints == 5 and not probe.state.flags & wire.DIVERGED
+    assert probe.cm_speed() > 3e-3  # it moves: there is something to come to rest
     page.get_by_role("button", name="E-STOP (Space)").click()
     probe.wait(lambda: probe.state.flags & wire.ESTOP, 15, "the robot's ESTOP flag")
-    web.wait_text(page, "E-STOPPED", timeout=20_000)
+    assert not probe.state.flags & wire.DIVERGED, "the run had diverged before the e-stop"
     t_stop = probe.state.t
-    assert probe.cm_speed() > 1e-3  # it was moving: there is something to come to rest
+    web.wait_text(page, "E-STOPPED", timeout=60_000)
     seen = []
 
     def at_rest():
@@ -169,7 +205,7 @@ def test_estop_the_page_shows_the_snake_coming_to_rest(served, page):
     try:
         probe.wait(at_rest, 90, "the snake at rest on the bus and on the page (|p_dot|, v_t < 1 mm/s)")
     finally:
-        print("t since e-stop [s], |p_dot| state, |v_t| telemetry, page v_t, page |p_dot| [mm/s]:", seen[::10])
+        print("t since e-stop [s], |p_dot| state, |v_t| telemetry, page v_t, page |p_dot| [mm/s]:", seen[::5])
         page.screenshot(path=str(web.artifacts() / "nodes-estopped.png"))
     assert probe.state.flags & wire.ESTOP and not probe.state.flags & wire.DIVERGED
     assert page.get_by_text(re.compile("run diverged")).count() == 0
@@ -180,10 +216,10 @@ def test_reset_after_an_estop_runs_again_and_space_estops_it(served, page):
     _, probe = served
     page.get_by_role("tab", name="Sim").click()
     page.get_by_role("button", name="Reset", exact=True).click()  # after an e-stop: a fresh run, running
-    probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.PAUSED) and probe.state.t > 1.0, 30,
+    probe.wait(lambda: not probe.state.flags & (wire.ESTOP | wire.PAUSED) and probe.state.t > 1.0, 60,
                "a fresh run moving after the e-stop")
     assert probe.state.n_joints == 5 and _scenario(probe).controller == "pd"  # a plain reset keeps N and PD
     page.get_by_role("tab", name="Plots").click()  # a tab has the focus, not a text field
     page.keyboard.press("Space")
     probe.wait(lambda: probe.state.flags & wire.ESTOP, 15, "the robot's ESTOP flag from the keyboard")
-    web.wait_text(page, "E-STOPPED", timeout=20_000)
+    web.wait_text(page, "E-STOPPED", timeout=60_000)
