@@ -51,10 +51,10 @@ if (!window.__snakevhcCursor) {
     const M = c.matrixWorld.elements;
     const q = apply(M, ...apply(c.projectionMatrixInverse.elements, nx, ny, 0.5));
     const root = m.nodeRefFromName && m.nodeRefFromName[''];
-    const R = root ? root.matrixWorld.elements : [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1];
-    const world = (v, t) => [0, 1, 2].map((i) => R[4 * i] * (v[0] - t[0]) + R[4 * i + 1] * (v[1] - t[1])
-      + R[4 * i + 2] * (v[2] - t[2]));
-    const o = world([M[12], M[13], M[14]], [R[12], R[13], R[14]]);
+    const Rw = root ? root.matrixWorld.elements : [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1];
+    const world = (v, t) => [0, 1, 2].map((i) => Rw[4 * i] * (v[0] - t[0]) + Rw[4 * i + 1] * (v[1] - t[1])
+      + Rw[4 * i + 2] * (v[2] - t[2]));
+    const o = world([M[12], M[13], M[14]], [Rw[12], Rw[13], Rw[14]]);
     const d = world([q[0] - M[12], q[1] - M[13], q[2] - M[14]], [0, 0, 0]);
     if (!(Math.abs(d[2]) > 1e-12)) return null;
     const s = -o[2] / d[2];

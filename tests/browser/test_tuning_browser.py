@@ -33,7 +33,7 @@ def pw():
 
 @pytest.fixture(scope="module")
 def page(served, pw):
-    with web.open_page(pw, served[0].url) as pg:
+    with web.open_page(pw, served[0].url, accept_downloads=True) as pg:
         yield pg
 
 
