@@ -136,7 +136,7 @@ def cmd_run(args) -> int:
             from snakevhc.app.record.session import record_run
             try:
                 with _sigterm_stops():
-                    res = record_run(sc, args.out, progress=bar, compression=args.compression)
+                    res = record_run(sc, args.out, progress=bar, compression=args.compression, keep_every=None)
             except KeyboardInterrupt:
                 bar.close()
                 print(f"snakevhc run: stopped; {args.out} holds the periods run so far (finished)", file=sys.stderr)

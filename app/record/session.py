@@ -20,7 +20,7 @@ import numpy as np
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
 from snakevhc.app.runtime.fields import REC_SIZE, RECORD_FIELDS
-from snakevhc.app.runtime.simulation import RunResult, Simulation, finish
+from snakevhc.app.runtime.simulation import RunResult, RunTally, Simulation
 from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import Scenario, ScenarioError
 
@@ -135,12 +135,16 @@ class Session:
 
     def advance(self, n: int, chunk: int | None = None):
         """Run up to n periods (fewer if the run stopped); returns (records, ys, us) of them."""
-        return self._advance(n, chunk, True)
+        parts = list(self._chunks(n, chunk))
+        if not parts:
+            N = self.sim.N
+            return np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1))
+        return tuple(np.concatenate([p[i] for p in parts]) for i in (1, 2, 3))
 
-    def _advance(self, n: int, chunk: int | None, captured: bool):
+    def _chunks(self, n: int, chunk: int | None):
+        """Run up to n periods chunk by chunk, each recorded; yields (k0, records, ys, us) per chunk."""
         if chunk is None:
             chunk = CHUNK if self.recorder is None else RECORD_CHUNK
-        out = []
         left = int(n)
         while left > 0 and self.sim.status == STATUS_OK:
             m = min(chunk, left)
@@ -148,14 +152,9 @@ class Session:
             rec, ys, us = self.sim.advance_captured(m, estop=self.estopped)
             self.note_periods(k0, rec, ys, us, self.estopped)  # the recorder may keep these arrays: fresh per chunk
             left -= m
-            out.append((rec, ys, us) if captured else (rec,))
+            yield k0, rec, ys, us
             if len(rec) < m:
                 break
-        N = self.sim.N
-        empty = (np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1)))
-        if not out:
-            return empty if captured else empty[:1]
-        return tuple(np.concatenate([o[i] for o in out]) for i in range(len(out[0])))
 
     def set_params(self, changes: dict, dry_run: bool = False) -> dict:
         """Apply a parameter change by the params service's rules; the service's reply as a dict."""
@@ -195,14 +194,16 @@ class Session:
         else:
             raise ValueError(f"action kind must be 'params' or 'event', got {action.kind!r}")
 
-    def run(self, total: int, script=(), progress=None, keep: bool = False):
+    def run(self, total: int, script=(), progress=None, keep: bool = False, tally=None):
         """Advance to session period ``total``, applying each Action at its period index.
 
-        Returns the records (keep=True) of all periods, else None.
+        Returns the records (keep=True) of all periods, else None. ``tally`` (a RunTally), if
+        given, is fed every chunk's records as they come.
         """
         acts = sorted(script, key=lambda a: a.n)
         i = 0
         kept = []
+        shown = self.n
         while True:
             while i < len(acts) and acts[i].n <= self.n:  # a stopped (diverged) run still takes its reset
                 self.apply(acts[i])
@@ -210,12 +211,19 @@ class Session:
             if self.n >= total or self.sim.status != STATUS_OK:
                 break
             stop = acts[i].n if i < len(acts) else total
-            (rec,) = self._advance(min(stop, total) - self.n, None, False)
-            if keep:
-                kept.append(rec)
+            for k0, rec, _, _ in self._chunks(min(stop, total) - self.n, None):
+                if keep:
+                    kept.append(rec)
+                if tally is not None:
+                    tally.add(rec, k0)
+                if progress and self.n - shown >= CHUNK:  # a progress bar that moves, not once per segment
+                    progress(self.n / total)
+                    shown = self.n
             if progress:
                 progress(self.n / total)
-        return np.concatenate(kept) if keep and kept else (np.zeros((0, REC_SIZE)) if keep else None)
+        if not keep:
+            return None
+        return kept[0] if len(kept) == 1 else np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
 
     def close(self) -> None:
         if self.recorder is not None:
@@ -223,31 +231,34 @@ class Session:
             self.recorder.close()
 
 
-def record_run(scenario: Scenario, path, progress=None, background: bool = True, compression: str = "zstd",
-               stats: dict | None = None):
-    """A headless run (``snakevhc run ... --out FILE.mcap``): the RunResult, every period recorded.
+def record_run(scenario: Scenario, path, progress=None, background: bool = True, compression: str = "auto",
+               stats: dict | None = None, keep_every: int | None = 1):
+    """A headless run (``snakevhc run ... --out FILE.mcap``) with every period recorded: the RunResult
+    that ``simulate(scenario, keep_every=keep_every)`` gives (metrics streamed, every K-th record kept).
 
     ``stats`` (a dict), if given, receives the loop thread's CPU time and, with the background
-    writer, its thread's CPU time, the loop's waits for it and the wait for the file at close [s].
+    writer, its thread's CPU time, the loop's waits for it and the wait for the file at close [s],
+    and the chunks written by compression (``chunks``).
     """
     from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
+    tally = RunTally(scenario, keep_every)
     cls = BackgroundRecorder if background else McapRecorder
     rec = cls(path, robot="sim", record_fields=RECORD_FIELDS, compression=compression,
               extra_meta={"control_period": repr(scenario.control_period), "scenario": scenario.name})
     ses = Session(scenario, recorder=rec)
     t0, c0 = time.perf_counter(), time.thread_time()
     try:
-        records = ses.run(scenario.n_periods, progress=progress, keep=True)
+        ses.run(scenario.n_periods, progress=progress, tally=tally)
         wall = time.perf_counter() - t0
         loop_cpu = time.thread_time() - c0
     finally:
         ses.close()
     if stats is not None:
         stats["loop_cpu_s"] = loop_cpu
-        for k in ("writer_cpu_s", "waited_s", "close_wait_s"):
+        for k in ("writer_cpu_s", "waited_s", "close_wait_s", "chunks"):
             if hasattr(rec, k):
                 stats[k] = getattr(rec, k)
-    return finish(scenario, records, ses.sim.status, ses.sim.t, wall)
+    return tally.result(ses.sim.status, ses.sim.t, wall)
 
 
 __all__ = ["Action", "Session", "record_run", "period_ns", "RunResult"]

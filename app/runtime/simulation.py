@@ -183,13 +183,8 @@ class Simulation:
         progress(fraction) and on_chunk(records) are called after each chunk; keep_every=K
         keeps every K-th period's record (counted from t = 0) in the result, None keeps none.
         """
-        sc = self.scenario
-        if keep_every is not None and (isinstance(keep_every, bool) or int(keep_every) < 1):
-            raise ValueError(f"keep_every must be an integer >= 1 or None, got {keep_every!r}")
-        total = sc.n_periods - self.k
-        metrics = StreamingMetrics(sc.window)
-        kept = []
-        end_at = None
+        tally = RunTally(self.scenario, keep_every)
+        total = self.scenario.n_periods - self.k
         done = 0
         t0 = time.perf_counter()
         while done < total and self.status == STATUS_OK:
@@ -198,20 +193,68 @@ class Simulation:
             if not len(r):
                 break
             done += len(r)
-            add_records(metrics, r, sc.path)
-            if end_at is None:
-                ep = np.nonzero(r[:, REC["end_passed"]] > 0)[0]
-                if len(ep):
-                    end_at = float(r[ep[0], REC["t"]])
-            if keep_every is not None:
-                kept.append(r[(-k_first) % keep_every::keep_every].copy())
+            tally.add(r, k_first)
             if on_chunk is not None:
                 on_chunk(r)
             if progress:
                 progress(done / total)
-        wall = time.perf_counter() - t0
-        records = np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
-        return RunResult(sc, records, self.status, self.t, wall, metrics.metrics(), end_at, keep_every)
+        return tally.result(self.status, self.t, time.perf_counter() - t0)
+
+
+class RunTally:
+    """What a run keeps of its chunks as they come: the streamed metrics, when the end of an open
+    path was passed, and every K-th record (``keep_every``; None keeps none). Shared by
+    ``Simulation.run`` and the recorded run (app.record.session.record_run), so both give the
+    same RunResult."""
+
+    BATCH = 10_000  # rows per metrics update: a recorded run's small chunks (500) are gathered first
+
+    def __init__(self, scenario: Scenario, keep_every: int | None = 1):
+        if keep_every is not None and (isinstance(keep_every, bool) or int(keep_every) < 1):
+            raise ValueError(f"keep_every must be an integer >= 1 or None, got {keep_every!r}")
+        self.scenario = scenario
+        self.keep_every = None if keep_every is None else int(keep_every)
+        self.metrics = StreamingMetrics(scenario.window)
+        self.end_at = None
+        self._kept: list[np.ndarray] = []
+        self._pending: list[np.ndarray] = []
+        self._pending_n = 0
+        self._next_k = 0
+
+    def add(self, r: np.ndarray, k_first: int) -> None:
+        """Records ``r`` of periods k_first, k_first + 1, ... (the caller does not modify them later)."""
+        if self._pending and k_first != self._next_k:  # not contiguous (a reset): what came before goes first
+            self._flush()
+        self._pending.append(r)
+        self._pending_n += len(r)
+        self._next_k = k_first + len(r)
+        if self._pending_n >= self.BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        parts, self._pending, self._pending_n = self._pending, [], 0
+        if not parts:
+            return
+        r = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        k_first = self._next_k - len(r)
+        add_records(self.metrics, r, self.scenario.path)
+        if self.end_at is None:
+            ep = np.nonzero(r[:, REC["end_passed"]] > 0)[0]
+            if len(ep):
+                self.end_at = float(r[ep[0], REC["t"]])
+        K = self.keep_every
+        if K == 1:
+            self._kept.append(r)  # the whole chunk: kept as it is, copied once by the final concatenation
+        elif K is not None:
+            self._kept.append(r[(-k_first) % K::K].copy())  # a copy, so the chunk itself can go
+
+    def result(self, status: int, t_stop: float, wall: float) -> RunResult:
+        """The RunResult of everything added so far."""
+        self._flush()
+        kept = self._kept
+        records = kept[0] if len(kept) == 1 else np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
+        return RunResult(self.scenario, records, status, t_stop, wall, self.metrics.metrics(), self.end_at,
+                         self.keep_every)
 
 
 def simulate(scenario: Scenario, progress=None, keep_every: int | None = 1, on_chunk=None) -> RunResult:
@@ -227,4 +270,4 @@ def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: floa
     return RunResult(sc, rec, status, t_stop, wall, m.metrics())
 
 
-__all__ = ["Simulation", "RunResult", "simulate", "finish", "DEFAULT_CHUNK"]
+__all__ = ["Simulation", "RunResult", "RunTally", "simulate", "finish", "DEFAULT_CHUNK"]

@@ -158,3 +158,35 @@ def test_every_schema_is_one_foxglove_and_lichtblick_parse():
             schema.params_schema(), schema.scenario_schema()]
     for i, js in enumerate(sims + [js for _, js in schemas().values()]):
         _viewer_can_parse(json.loads(js), f"schema {i}")
+
+
+def test_a_recorded_run_gives_the_run_result_of_the_same_headless_run(tmp_path):
+    """record_run streams what simulate streams: the metrics, when the open path's end was passed, the
+    records kept (every K-th or none) and a progress bar that moves during the run, not once at its end."""
+    sc = load_scenario("s-curve", ["duration=100", "window_start=40", "path.lead=0.5", "path.radius=1.0",
+                                   "gains.v=0.3"])
+    seen = []
+    res = record_run(sc, tmp_path / "run.mcap", progress=seen.append, keep_every=None)
+    ref = simulate(sc, keep_every=None)
+    assert res.ok and res.metrics == ref.metrics and res.records.shape == (0, len(RECORD_FIELDS))
+    assert res.end_passed_at == ref.end_passed_at and 90 < res.end_passed_at < 100
+    assert len(seen) >= 10 and seen == sorted(seen) and seen[-1] == 1.0
+    every = record_run(sc, tmp_path / "every.mcap", background=False, keep_every=7)
+    assert every.records.tobytes() == simulate(sc, keep_every=7).records.tobytes()
+    with pytest.raises(ValueError, match="keep_every"):
+        record_run(sc, tmp_path / "bad.mcap", keep_every=0)
+
+
+def test_the_tally_of_a_run_with_a_reset_keeps_each_stretch_on_its_own_count():
+    """After a reset the period count starts again: every K-th record is counted from each stretch's start."""
+    from snakevhc.app.runtime.simulation import RunTally
+    sc = _sc(2.0)
+    a = Simulation(sc).advance(1300)
+    b = Simulation(sc).advance(700)
+    tally = RunTally(sc, keep_every=7)
+    for i in range(0, 1300, 500):
+        tally.add(a[i:i + 500], i)
+    tally.add(b[:400], 0)  # k back to 0: a reset
+    tally.add(b[400:], 400)
+    res = tally.result(0, 0.7, 0.0)
+    assert res.records.tobytes() == np.concatenate([a[::7], b[::7]]).tobytes()
