@@ -70,9 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "event and parameter change to FILE.mcap (its folder must exist)")
     run.add_argument("--every", type=int, default=10, metavar="K",
                      help="with --out FILE.npz/.csv: keep every K-th period (default 10; 1 keeps all)")
-    run.add_argument("--compression", type=v.compression, default="zstd", metavar="C",
-                     help="with --out FILE.mcap: zstd (default), zstd:LEVEL, lz4 or none (none: the loop's "
-                          "speed, a file about 3x larger)")
+    run.add_argument("--compression", type=v.compression, default="auto", metavar="C",
+                     help="with --out FILE.mcap: auto (default: zstd where the writer keeps up with the loop, "
+                          "chunks stored uncompressed where it cannot), zstd (every chunk: the smallest file, "
+                          "slower than the loop alone), zstd:LEVEL, lz4 or none (a file about 3x larger)")
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's Table III or IV")
     rep.add_argument("table", choices=["table3", "table4"])

@@ -27,8 +27,9 @@ def add_parser(subparsers) -> None:
                    help="stop when the robot's plant leaves the bus (its liveliness token is lost)")
     r.add_argument("--params-every", type=float, default=0.5, metavar="S",
                    help="poll the params service every S seconds to record the scenario and its changes")
-    r.add_argument("--compression", type=v.compression, default="zstd", metavar="C",
-                   help="MCAP chunk compression: zstd (default), zstd:LEVEL, lz4 or none")
+    r.add_argument("--compression", type=v.compression, default="auto", metavar="C",
+                   help="MCAP chunk compression: auto (default: zstd where the writer keeps up), zstd, "
+                        "zstd:LEVEL, lz4 or none")
     r.add_argument("--quiet", action="store_true")
     zsession.add_session_args(r, role="client")
     r.set_defaults(func=cmd_record)

@@ -128,8 +128,8 @@ def robot_id(text: str) -> str:
 
 
 def compression(text: str) -> str:
-    """An MCAP chunk compression: zstd, zstd:LEVEL, lz4 or none (app.record.writer.parse_compression)."""
-    return _checked_later(text, "zstd", "snakevhc.app.record.writer", "parse_compression")
+    """An MCAP chunk compression: auto, zstd, zstd:LEVEL, lz4 or none (app.record.writer.parse_compression)."""
+    return _checked_later(text, "auto", "snakevhc.app.record.writer", "parse_compression")
 
 
 def output_file(*suffixes: str):

@@ -91,7 +91,7 @@ DECODERS = {"state": _state, "cmd": _cmd, "telemetry": _tele, "events": _event}
 class BusRecorder:
     """Records robot ``robot`` seen through a Zenoh ``session`` into ``path`` (see the module docstring)."""
 
-    def __init__(self, session, robot: str, path, params_every: float = 0.5, compression: str = "zstd",
+    def __init__(self, session, robot: str, path, params_every: float = 0.5, compression: str = "auto",
                  on_change=None):
         self.session = session
         self.on_change = on_change  # called with the dict of changed dotted keys (writer thread)

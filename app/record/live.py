@@ -58,7 +58,7 @@ def new_path(folder: str, robot: str, now: float | None = None) -> str:
 class LiveRecording:
     """One recording of a running Simulation ``sim`` of robot ``robot`` (see the module docstring)."""
 
-    def __init__(self, sim, robot: str, path: str, background: bool = True, compression: str = "zstd"):
+    def __init__(self, sim, robot: str, path: str, background: bool = True, compression: str = "auto"):
         from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder
         cls, more = (BackgroundRecorder, {"pending": PENDING}) if background else (McapRecorder, {})
         self.path, self.robot = path, robot

@@ -12,11 +12,15 @@ chunk's arrays (no copy, no pickling) and goes on. The compiled loop and the enc
 kernel run without the GIL, zstd compression releases it too; only orjson's formatting and
 a little glue hold it, so the writer gets the second core while the loop keeps the first.
 
-Compression: ``zstd`` (zstd's fast strategy tuned for this JSON, ``ZSTD_FAST``: as small as level 1
+Compression: ``auto`` (the default: each chunk zstd, except a chunk begun while the background
+writer is behind the loop, which is stored uncompressed, so recording never holds the loop back
+for compression; a writer that keeps up, as at real-time rates, compresses every chunk),
+``zstd`` (every chunk; zstd's fast strategy tuned for this JSON, ``ZSTD_FAST``: as small as level 1
 and about 2.5x faster than zstd's default level 3, 0.75x the time of level 1),
 ``zstd:LEVEL`` (e.g. ``zstd:-3``, faster and larger), ``lz4`` or
-``none``. A compressed chunk carries its compressor's own checksum of the data (checked by
-every decompression) and leaves mcap's optional CRC-32 of it at 0; uncompressed chunks keep it.
+``none``. Readers take each chunk's compression from the chunk itself (the MCAP format). A
+compressed chunk carries its compressor's own checksum of the data (checked by every
+decompression) and leaves mcap's optional CRC-32 of it at 0; uncompressed chunks keep it.
 """
 from __future__ import annotations
 
@@ -41,7 +45,9 @@ try:
 except ImportError:  # pragma: no cover - mcap installs it
     _lz4 = None
 
-COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+COMPRESSION = {"auto": CompressionType.ZSTD, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+               "none": CompressionType.NONE}
+CHOICES = "auto, zstd, zstd:LEVEL, lz4, none"
 ZSTD_LEVEL = None  # "zstd" without a level: ZSTD_FAST below
 # zstd's "fast" strategy as at level 1, with a 128 KiB window, 2^11 hash entries and 7-byte minimum matches:
 # on this JSON (keys and punctuation repeat, the digits are literals) it compresses as well as level 1
@@ -51,10 +57,10 @@ _ZSTD_MIN = -(1 << 17)  # zstd's fastest level (ZSTD_minCLevel)
 
 
 def parse_compression(spec: str) -> tuple[str, int | None]:
-    """'zstd' | 'zstd:LEVEL' | 'lz4' | 'none' -> (name, zstd level or None); ValueError naming the choices."""
+    """'auto' | 'zstd' | 'zstd:LEVEL' | 'lz4' | 'none' -> (name, zstd level or None); ValueError naming the choices."""
     name, _, level = str(spec).partition(":")
     if name not in COMPRESSION or (level and name != "zstd"):
-        raise ValueError(f"compression must be one of zstd, zstd:LEVEL, lz4, none; got {spec!r}")
+        raise ValueError(f"compression must be one of {CHOICES}; got {spec!r}")
     if not level:
         return name, ZSTD_LEVEL
     try:
@@ -109,16 +115,23 @@ class _Index:
 class _StreamChunk:
     """The open chunk (the interface of mcap's ChunkBuilder), compressed and checksummed as it fills."""
 
-    def __init__(self, compression: str, level: int | None, crc: bool):
-        self.compression = compression
+    def __init__(self, compression: str, level: int | None, crc: bool, behind=None):
+        self.mode = compression  # what was asked for: auto chooses per chunk (zstd, or none when behind)
+        self._behind = behind    # auto: a callable, True when the writer is behind the loop (None: never)
         # a compressed chunk carries its compressor's checksum of the data (zstd: XXH64, lz4: XXH32), checked
         # by every decompression and ~10x cheaper than a second CRC-32 over the same bytes
-        self._zc = _zstd(level) if compression == "zstd" else None
-        self._crc_on = crc and compression == "none"
+        self._zc = _zstd(level) if compression in ("zstd", "auto") else None
+        self._crc_wanted = crc
+        self.chunks = {}  # chunks written, by compression
         self.record_writer = RecordBuilder()  # small records (schemas, channels, single messages)
         self._begin()
 
     def _begin(self):
+        if self.mode == "auto":
+            self.compression = "none" if self._behind is not None and self._behind() else "zstd"
+        else:
+            self.compression = self.mode
+        self._crc_on = self._crc_wanted and self.compression == "none"
         self.message_start_time = 0
         self.message_end_time = 0
         self.num_messages = 0
@@ -185,6 +198,7 @@ class _StreamChunk:
 
     def finish(self) -> tuple[list, int, int]:
         """(the chunk's data as a list of buffers, uncompressed size, CRC-32 of the uncompressed data or 0)."""
+        self.chunks[self.compression] = self.chunks.get(self.compression, 0) + 1
         self._drain()
         if self._z is not None:
             self._parts.append(self._z.flush())
@@ -201,10 +215,9 @@ class _Writer(Writer):
     indexes) is mcap's own code; this replaces its chunk builder and chunk finalisation.
     """
 
-    def __init__(self, stream, chunk_size: int, compression: str, level: int | None):
+    def __init__(self, stream, chunk_size: int, compression: str, level: int | None, behind=None):
         super().__init__(stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
-        self._Writer__chunk_builder = _StreamChunk(compression, level, self._Writer__enable_crcs)
-        self._name = "" if compression == "none" else compression
+        self._Writer__chunk_builder = _StreamChunk(compression, level, self._Writer__enable_crcs, behind)
 
     def add_block(self, data, cid: int, logs: np.ndarray, offsets: np.ndarray) -> None:
         """Many Message records of one channel at once (what add_message does, for a block)."""
@@ -225,7 +238,8 @@ class _Writer(Writer):
         self._Writer__statistics.chunk_count += 1
         parts, size, crc = cb.finish()
         data_len = sum(memoryview(p).nbytes for p in parts)
-        name = self._name.encode()
+        cname = "" if cb.compression == "none" else cb.compression  # this chunk's own (auto: zstd or none)
+        name = cname.encode()
         # the Chunk record (opcode, length, start, end, uncompressed size and CRC, compression, records),
         # its header packed here and its data written straight from the compressor's or encoder's buffers
         # (mcap's Chunk.write copies the data into a record builder first, and the chunk again into the file)
@@ -240,7 +254,7 @@ class _Writer(Writer):
             self._write_raw(p)
         index = ChunkIndex(message_start_time=cb.message_start_time, message_end_time=cb.message_end_time,
                            chunk_start_offset=chunk_start, chunk_length=1 + 8 + body, message_index_offsets={},
-                           message_index_length=0, compression=self._name, compressed_size=data_len,
+                           message_index_length=0, compression=cname, compressed_size=data_len,
                            uncompressed_size=size)
         mi_start = stream.tell()
         if self._Writer__index_types & IndexType.MESSAGE:
@@ -291,14 +305,17 @@ class McapRecorder:
     """An open MCAP recording; every method writes at once (see the module docstring)."""
 
     def __init__(self, path, robot: str = "sim", kind: str = schema.KIND_SIMULATION,
-                 record_fields=(), compression: str = "zstd", chunk_size: int = 4 << 20, extra_meta=None):
+                 record_fields=(), compression: str = "auto", chunk_size: int = 1 << 20, extra_meta=None,
+                 behind=None):
+        """``behind``: with compression auto, a callable telling whether the writer is behind the loop
+        (BackgroundRecorder passes its queue's; None: never behind, every chunk compressed)."""
         cname, level = parse_compression(compression)
         self.path = str(path)
         self.robot = robot
         self._f = open(self.path, "wb")
         self.fast = _mcap_known()
         if self.fast:
-            self._w = _Writer(self._f, chunk_size, cname, level)
+            self._w = _Writer(self._f, chunk_size, cname, level, behind)
         else:  # another mcap version: its own Writer, one add_message per message, its default levels
             self._w = Writer(self._f, chunk_size=chunk_size, compression=COMPRESSION[cname])
         self._w.start(profile="", library="snakevhc")
@@ -383,6 +400,11 @@ class McapRecorder:
         self._block("telemetry", encode.record_template(names), rec[:, encode.record_columns(names)],
                     n0, k0, ns0, T_ns)
 
+    @property
+    def chunks(self) -> dict:
+        """Chunks written so far, by compression (e.g. {"zstd": 20, "none": 3}); {} with another mcap version."""
+        return dict(self._w._Writer__chunk_builder.chunks) if self.fast else {}
+
     def set_meta(self, **kw) -> None:
         """Extra key/values for the final ``snakevhc`` metadata record (written on close)."""
         self.meta.update({k: str(v) for k, v in kw.items()})
@@ -416,14 +438,19 @@ class BackgroundRecorder:
     afterwards: ``Session`` hands over each chunk's fresh arrays). ``pending`` bounds the
     queued calls: when the writer falls that far behind, the loop waits for it
     (``waited_s`` says how long in total). ``writer_cpu_s`` is the writer thread's CPU time.
+    With compression auto the writer is behind when ``BEHIND`` calls wait in its queue: the
+    chunk it then begins is stored uncompressed (``chunks`` counts each kind, after close).
     """
 
+    BEHIND = 1
+
     def __init__(self, path, robot: str = "sim", kind: str = schema.KIND_SIMULATION, record_fields=(),
-                 compression: str = "zstd", pending: int = 64, extra_meta=None):
+                 compression: str = "auto", pending: int = 64, extra_meta=None):
         self.path = str(path)
-        self._rec = McapRecorder(path, robot=robot, kind=kind, record_fields=record_fields,
-                                 compression=compression, extra_meta=extra_meta)
         self._q: queue.Queue = queue.Queue(maxsize=max(1, int(pending)))
+        self._rec = McapRecorder(path, robot=robot, kind=kind, record_fields=record_fields,
+                                 compression=compression, extra_meta=extra_meta, behind=self._behind)
+        self.chunks: dict = {}
         self._error: BaseException | None = None
         self.counts = None
         self.waited_s = 0.0
@@ -432,6 +459,9 @@ class BackgroundRecorder:
         self.closed = False
         self._thread = threading.Thread(target=self._run, daemon=True, name="snakevhc-recorder")
         self._thread.start()
+
+    def _behind(self) -> bool:
+        return self._q.qsize() >= self.BEHIND
 
     def _run(self):
         c0 = time.thread_time()
@@ -488,6 +518,7 @@ class BackgroundRecorder:
         if self._error is not None:
             raise RuntimeError(f"the recorder of {self.path} failed: {self._error!r}") from self._error
         self.counts = dict(self._rec.counts)
+        self.chunks = self._rec.chunks
 
     def __enter__(self):
         return self

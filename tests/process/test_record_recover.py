@@ -12,7 +12,7 @@ from snakevhc.app.record import schema
 from snakevhc.app.record.reader import RecordingError, iter_messages, open_recording
 
 RUN = ["run", "paper-circle", "--set", "duration=600"]
-GROWN = 6 << 20  # bytes: several 4 MB (before compression) chunks on disk, a small part of the 600 s run
+GROWN = 6 << 20  # bytes: several 1 MB (before compression) chunks on disk, a small part of the 600 s run
 
 
 def _cli(*args, timeout=600):

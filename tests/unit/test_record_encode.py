@@ -9,7 +9,7 @@ from mcap.stream_reader import StreamReader
 
 from snakevhc.app.record import encode, schema
 from snakevhc.app.record.reader import iter_all
-from snakevhc.app.record.writer import McapRecorder, parse_compression
+from snakevhc.app.record.writer import BackgroundRecorder, McapRecorder, parse_compression
 from snakevhc.app.runtime.fields import RECORD_FIELDS
 
 EXTREMES = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 2.225073858507201e-308, 1e-300,
@@ -93,7 +93,8 @@ def test_a_block_of_the_wrong_width_is_refused():
 def test_compression_choices_and_their_files_hold_the_same_messages(tmp_path):
     assert parse_compression("zstd") == ("zstd", None) and parse_compression("zstd:-3") == ("zstd", -3)
     assert parse_compression("lz4")[0] == "lz4" and parse_compression("none")[0] == "none"
-    for bad in ("gzip", "lz4:3", "zstd:x", "zstd:99"):
+    assert parse_compression("auto") == ("auto", None)
+    for bad in ("gzip", "lz4:3", "zstd:x", "zstd:99", "auto:1"):
         with pytest.raises(ValueError, match="compression"):
             parse_compression(bad)
     rng = np.random.default_rng(5)
@@ -156,3 +157,68 @@ def test_message_indexes_point_at_their_messages(tmp_path):
                         assert int.from_bytes(data[off + 15:off + 23], "little") == log
                         seen += 1
         assert seen == 3 * m + 1
+
+
+def _blocks(m, N, seed):
+    rng = np.random.default_rng(seed)
+    rec = rng.standard_normal((m, len(RECORD_FIELDS)))
+    rec[:, RECORD_FIELDS.index("t")] = np.arange(m) * 1e-3
+    return rec, rng.standard_normal((m, 2 * N + 4)), rng.standard_normal((m, N - 1))
+
+
+def _chunk_kinds(path) -> list[str]:
+    """Each chunk's compression, read front to back with every CRC checked ('' is none)."""
+    import zlib
+
+    from mcap.records import Chunk
+    kinds = []
+    with open(path, "rb") as f:
+        for r in StreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True).records:
+            if isinstance(r, Chunk):
+                kinds.append(r.compression)
+                if r.compression == "":  # an uncompressed chunk keeps its CRC-32
+                    assert r.uncompressed_crc == zlib.crc32(r.data) != 0
+    return kinds
+
+
+def test_auto_stores_the_chunks_begun_while_the_writer_is_behind(tmp_path):
+    """auto: zstd chunk by chunk, except where the writer says it is behind; the messages are the same."""
+    import itertools
+    m, N = 1500, 4
+    rec, ys, us = _blocks(m, N, 9)
+    answers = itertools.cycle([False, True, True])
+    files = {}
+    for c, behind in (("auto", lambda: next(answers)), ("zstd", None)):
+        path = files[c] = tmp_path / f"{c}.mcap"
+        w = McapRecorder(path, record_fields=RECORD_FIELDS, compression=c, chunk_size=64 << 10, behind=behind)
+        for i in range(0, m, 250):
+            w.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + 250], ys[i:i + 250], us[i:i + 250])
+        w.close()
+        kinds = _chunk_kinds(path)
+        assert w.chunks == {k or "none": kinds.count(k) for k in set(kinds)}
+    assert set(_chunk_kinds(files["zstd"])) == {"zstd"}
+    kinds = _chunk_kinds(files["auto"])
+    assert kinds.count("") >= kinds.count("zstd") >= 3  # one chunk in three begun on time
+    with open(files["auto"], "rb") as f:
+        summ = make_reader(f, validate_crcs=True).get_summary()
+    assert [ci.compression for ci in summ.chunk_indexes] == kinds
+    assert list(iter_all(files["auto"])) == list(iter_all(files["zstd"]))
+
+
+def test_the_background_writer_falls_back_to_stored_chunks_while_its_queue_is_full(tmp_path):
+    """A real writer thread handed 40 blocks at once: the chunks it begins with blocks still queued are
+    stored, the first (begun before anything was queued) and those after the queue drained are zstd."""
+    m, N, blk = 20_000, 10, 500
+    rec, ys, us = _blocks(m, N, 3)
+    bg = BackgroundRecorder(tmp_path / "bg.mcap", record_fields=RECORD_FIELDS)  # compression auto, the default
+    for i in range(0, m, blk):  # microseconds per call, while the writer needs milliseconds per block
+        bg.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
+    bg.close()
+    kinds = _chunk_kinds(tmp_path / "bg.mcap")
+    assert kinds[0] == "zstd" and "" in kinds
+    assert bg.chunks == {k or "none": kinds.count(k) for k in set(kinds)}
+    ref = McapRecorder(tmp_path / "ref.mcap", record_fields=RECORD_FIELDS, compression="zstd")
+    for i in range(0, m, blk):
+        ref.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
+    ref.close()
+    assert list(iter_all(tmp_path / "bg.mcap")) == list(iter_all(tmp_path / "ref.mcap"))
