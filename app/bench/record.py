@@ -5,7 +5,8 @@ The target: the recorded run's FILE finished within 1.05x the headless loop's wa
 file). The headless loop is ``snakevhc run``'s (``simulate`` keeping no records, metrics
 streamed) and the recorded run is ``snakevhc run --out FILE.mcap``'s (``record_run``, the
 same), on the paper circle (N = 10, 1 kHz), measured side by side in one run, interleaved so
-that machine load hits all alike, for each compression: auto (the default), zstd on every
+that machine load hits all alike (each recorded run paired with the headless run just before it,
+the ratio the median of the pairs'), for each compression: auto (the default), zstd on every
 chunk, and none. Also per compression: the loop's own wall and CPU time, the writer
 thread's CPU time, how many chunks auto compressed, the file's size; once with the writer in
 the loop's own thread (the writer's cost per period); a 600 s run with the default (ratio
@@ -63,7 +64,7 @@ def _recorded(sc, path, compression) -> dict:
 def bench_record(quick: bool = False) -> dict:
     """The figures (see the module docstring)."""
     dur = 20.0 if quick else 60.0
-    reps = 3 if quick else 5
+    reps = 3 if quick else 7
     sc = _scenario(dur)
     simulate(_scenario(1.0))  # compiled kernels loaded
     tmp = tempfile.mkdtemp(prefix="snakevhc-bench-record-")
@@ -77,7 +78,9 @@ def bench_record(quick: bool = False) -> dict:
             w, cpu = _headless(sc)
             base.append(w)
             base_cpu.append(cpu)
-            runs[c].append(_recorded(sc, path, c))
+            r = _recorded(sc, path, c)
+            r["pair"] = w  # the headless run just before it: ratios are taken pair by pair
+            runs[c].append(r)
     messages = {k: ch.count for k, ch in open_recording(path).channels.items()}
     _fresh(path)
     t0 = time.perf_counter()
@@ -95,9 +98,14 @@ def bench_record(quick: bool = False) -> dict:
         for r in rs:
             for k, v in r["chunks"].items():
                 chunks[k] = chunks.get(k, 0) + v
+        # the median of each recorded run over the headless run just before it: the machine's speed drifts
+        # by several % over seconds here, and a pair shares it where medians of separate runs do not
+        ratio = statistics.median(r["total"] / r["pair"] for r in rs)
         out["compressions"][c] = {
-            "total_s": med["total"], "ratio": med["total"] / head, "met": med["total"] / head <= TARGET,
-            "loop_s": med["loop"], "loop_ratio": med["loop"] / head, "loop_cpu_s": med["loop_cpu"],
+            "total_s": med["total"], "ratio": ratio, "met": ratio <= TARGET,
+            "ratios": [r["total"] / r["pair"] for r in rs],
+            "loop_s": med["loop"], "loop_ratio": statistics.median(r["loop"] / r["pair"] for r in rs),
+            "loop_cpu_s": med["loop_cpu"],
             "writer_cpu_s": med["writer_cpu"], "writer_cpu_us_per_period": 1e6 * med["writer_cpu"] / n,
             "waited_s": med["waited"], "size_mb": med["size"] / 1e6,
             # on two free cores the file cannot be finished before the writer's own work is done
@@ -114,12 +122,13 @@ def bench_record(quick: bool = False) -> dict:
     else:
         sc600 = _scenario(600.0)
         h600, r600 = [], []
-        for _ in range(2):
+        for _ in range(3):
             h600.append(_headless(sc600)[0])
             r600.append(_recorded(sc600, path, "auto"))
         out["headless_600s_s"] = statistics.median(h600)
         out["record_600s_total_s"] = statistics.median(r["total"] for r in r600)
-        out["ratio_600s"] = out["record_600s_total_s"] / out["headless_600s_s"]
+        out["ratios_600s"] = [r["total"] / h for r, h in zip(r600, h600)]
+        out["ratio_600s"] = statistics.median(out["ratios_600s"])
         out["met_600s"] = out["ratio_600s"] <= TARGET
         out["size_600s_mb"] = r600[-1]["size"] / 1e6
         out["messages_600s"] = {k: c.count for k, c in open_recording(path).channels.items()}
@@ -144,20 +153,21 @@ def show(r: dict) -> None:
     def verdict(ok):
         return "met" if ok else "NOT met"
     cs = r["compressions"]
-    print(f"target: recorded run's file finished within {r['target_ratio']:.2f}x the headless loop: "
+    print(f"target: recorded run's file finished within {r['target_ratio']:.2f}x the headless loop (median of "
+          f"{r['reps']} pairs): "
           + "; ".join(f"{c}{' (the default)' if c == 'auto' else ''} {cs[c]['ratio']:.2f}x, {verdict(cs[c]['met'])}"
                       for c in COMPRESSIONS))
     if r["size_600s_measured"]:
         print(f"  600 s run, the default: {r['ratio_600s']:.2f}x, {verdict(r['met_600s'])} "
-              f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of 2)")
+              f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of 3)")
     print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
           f"load average {r['load_avg_1min']:.1f}:")
     print(f"  headless loop (snakevhc run)       {r['headless_s']:.3f} s (loop CPU {r['headless_cpu_s']:.3f} s)")
     for c in COMPRESSIONS:
         x = cs[c]
         extra = f", {100 * x['compressed_fraction']:.0f}% of chunks compressed" if c == "auto" else ""
-        print(f"  recorded, {c:5s} file finished     {x['total_s']:.3f} s ({x['ratio']:.2f}x), {x['size_mb']:.1f} MB"
-              f"{extra}")
+        print(f"  recorded, {c:5s} file finished     {x['total_s']:.3f} s ({x['ratio']:.2f}x; pairs "
+              f"{min(x['ratios']):.2f}-{max(x['ratios']):.2f}), {x['size_mb']:.1f} MB{extra}")
         print(f"           loop {x['loop_s']:.3f} s ({x['loop_ratio']:.2f}x, CPU {x['loop_cpu_s']:.3f} s, waited for "
               f"the writer {x['waited_s']:.3f} s); writer CPU {x['writer_cpu_s']:.3f} s "
               f"({x['writer_cpu_us_per_period']:.1f} us per period, {x['writer_to_loop_cpu']:.2f}x the loop's)")

@@ -1,0 +1,21 @@
+"""`snakevhc bench record --quick` runs end to end and reports what it says it measures (no timing asserted:
+the figures are the bench's to print, not a test's to judge)."""
+from snakevhc.app.bench.record import COMPRESSIONS, bench_record, show
+
+
+def test_bench_record_reports_every_compression_and_the_files_it_wrote(capsys):
+    r = bench_record(quick=True)
+    n = r["periods"]
+    assert r["messages"] == {"scenario": 1, "state": n, "cmd": n, "telemetry": n}
+    for c in COMPRESSIONS:
+        x = r["compressions"][c]
+        assert len(x["ratios"]) == r["reps"] and x["ratio"] > 0 and x["met"] == (x["ratio"] <= r["target_ratio"])
+        assert x["size_mb"] > 0 and x["writer_cpu_s"] > 0
+    cs = r["compressions"]
+    assert cs["zstd"]["compressed_fraction"] == 1.0 and cs["none"]["compressed_fraction"] == 0.0
+    size = {c: cs[c]["size_mb"] for c in COMPRESSIONS}
+    assert size["zstd"] <= size["auto"] * 1.001 and size["auto"] <= size["none"] * 1.001
+    assert r["shadow_ok"] and not r["size_600s_measured"]
+    show(r)
+    out = capsys.readouterr().out
+    assert out.startswith("target: recorded run's file finished within 1.05x") and "auto (the default)" in out
