@@ -134,6 +134,34 @@ def test_the_local_loop_records_itself_and_resim_reproduces_it(tmp_path):
         g.close()
 
 
+def test_a_dashboard_stopped_while_its_loop_records_leaves_a_finished_file(tmp_path):
+    """SIGTERM to `snakevhc serve` (a closed terminal, a service stop) while the Files panel's recording
+    runs: the dashboard stops its loop process, and the loop finishes the file it was writing."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    g = ProcessGroup(tmp_path)
+    bus = None
+    try:
+        serve = g.spawn("serve", "serve", "--no-browser", "--port", str(free_port()), "--loop-listen", ep,
+                        "--scale", "5", *SET, "--record-dir", str(tmp_path / "rec"))
+        bus = Bus(ep)
+        wait_for(lambda: bus.t is not None and bus.t > 0.5, 180, "the dashboard's loop running")
+        r = bus.record("start")
+        assert r["ok"], r
+        path = r["recording"]["file"]
+        t0 = bus.t
+        wait_for(lambda: bus.t > t0 + 2.0, 60, "two seconds of robot time recorded")
+        serve.send_signal(signal.SIGTERM)
+        assert exit_code(serve, 60) == 0
+        n, _ = check_periods(path)
+        rec = open_recording(path)  # finished: a file the writer never closed is refused here
+        assert rec.meta["periods"] == str(n) and n >= 2000
+        assert resimulate(path).ok
+    finally:
+        if bus is not None:
+            bus.close()
+        g.close()
+
+
 def test_a_page_records_a_robot_it_sees_only_on_the_bus(tmp_path):
     """Nodes modes and attached robots: the dashboard process records from the bus (Files panel's backend)."""
     from snakevhc.app.dashboard.observer import Observer
