@@ -11,6 +11,7 @@ dashboard would add about as much time again to the suite.
 """
 import math
 import re
+import signal
 import time
 
 import numpy as np
@@ -26,8 +27,14 @@ STATUS = re.compile(r"t = \S+ s · ")  # the status line above the tabs
 
 
 @pytest.fixture(scope="module")
-def served():
-    with web.served_with_probe("--sim-mode", "nodes-realtime", scale=1, log="serve-nodes.log") as sp:
+def record_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("recordings")
+
+
+@pytest.fixture(scope="module")
+def served(record_dir):
+    with web.served_with_probe("--sim-mode", "nodes-realtime", "--record-dir", str(record_dir), scale=1,
+                               log="serve-nodes.log") as sp:
         yield sp
 
 
@@ -223,3 +230,23 @@ def test_reset_after_an_estop_runs_again_and_space_estops_it(served, page):
     page.keyboard.press("Space")
     probe.wait(lambda: probe.state.flags & wire.ESTOP, 15, "the robot's ESTOP flag from the keyboard")
     web.wait_text(page, "E-STOPPED", timeout=60_000)
+
+
+# the last test of the module: it stops the served dashboard
+def test_a_recording_running_when_the_dashboard_is_stopped_is_finished(served, page, record_dir):
+    """In nodes mode the page's process records the bus itself (the Files tab); SIGTERM to `snakevhc serve`
+    (a closed terminal, a service stop) finishes that file: the summary, the indexes, the final metadata."""
+    from snakevhc.app.record.reader import open_recording
+    srv, probe = served
+    page.get_by_role("tab", name="Files").click()
+    page.get_by_role("button", name="Start recording").click()
+    page.get_by_text(re.compile(r"● recording snakevhc-sim-\d{8}-\d{6}(-\d+)?\.mcap")).first.wait_for()
+    n0 = probe.n_state
+    probe.wait(lambda: probe.n_state > n0 + 200, 60, "states on the bus while recording")
+    time.sleep(1.0)
+    srv.proc.send_signal(signal.SIGTERM)
+    assert srv.proc.wait(60) == 0
+    (path,) = record_dir.glob("snakevhc-sim-*.mcap")
+    rec = open_recording(path)  # a file the writer never finished is refused here
+    assert rec.kind == "bus" and rec.count("state") >= 200
+    assert "bad" in rec.meta  # the final metadata record, written at close (the one at the start has no counts)
