@@ -19,8 +19,8 @@ import numpy as np
 
 from snakevhc.app.link import wire
 from snakevhc.app.link.params import SETTABLE, ParamsService
-from snakevhc.app.runtime.fields import REC_SIZE, RECORD_FIELDS
-from snakevhc.app.runtime.simulation import RunResult, RunTally, Simulation
+from snakevhc.app.runtime.fields import RECORD_FIELDS
+from snakevhc.app.runtime.simulation import RunResult, RunTally, Simulation, join_records
 from snakevhc.app.runtime.status import STATUS_OK
 from snakevhc.app.scenario import Scenario, ScenarioError
 
@@ -137,8 +137,7 @@ class Session:
         """Run up to n periods (fewer if the run stopped); returns (records, ys, us) of them."""
         parts = list(self._chunks(n, chunk))
         if not parts:
-            N = self.sim.N
-            return np.zeros((0, REC_SIZE)), np.zeros((0, 2 * N + 4)), np.zeros((0, N - 1))
+            return self.sim.advance_captured(0)  # the empty records, measurements and torques
         return tuple(np.concatenate([p[i] for p in parts]) for i in (1, 2, 3))
 
     def _chunks(self, n: int, chunk: int | None):
@@ -223,7 +222,7 @@ class Session:
                 progress(self.n / total)
         if not keep:
             return None
-        return kept[0] if len(kept) == 1 else np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
+        return join_records(kept)
 
     def close(self) -> None:
         if self.recorder is not None:

@@ -201,6 +201,11 @@ class Simulation:
         return tally.result(self.status, self.t, time.perf_counter() - t0)
 
 
+def join_records(parts: list) -> np.ndarray:
+    """Record chunks as one array (a single chunk as it is, no copy; none: an empty one)."""
+    return parts[0] if len(parts) == 1 else np.concatenate(parts) if parts else np.zeros((0, REC_SIZE))
+
+
 class RunTally:
     """What a run keeps of its chunks as they come: the streamed metrics, when the end of an open
     path was passed, and every K-th record (``keep_every``; None keeps none). Shared by
@@ -251,10 +256,8 @@ class RunTally:
     def result(self, status: int, t_stop: float, wall: float) -> RunResult:
         """The RunResult of everything added so far."""
         self._flush()
-        kept = self._kept
-        records = kept[0] if len(kept) == 1 else np.concatenate(kept) if kept else np.zeros((0, REC_SIZE))
-        return RunResult(self.scenario, records, status, t_stop, wall, self.metrics.metrics(), self.end_at,
-                         self.keep_every)
+        return RunResult(self.scenario, join_records(self._kept), status, t_stop, wall, self.metrics.metrics(),
+                         self.end_at, self.keep_every)
 
 
 def simulate(scenario: Scenario, progress=None, keep_every: int | None = 1, on_chunk=None) -> RunResult:
@@ -270,4 +273,4 @@ def finish(sc: Scenario, rec: np.ndarray, status: int, t_stop: float, wall: floa
     return RunResult(sc, rec, status, t_stop, wall, m.metrics())
 
 
-__all__ = ["Simulation", "RunResult", "RunTally", "simulate", "finish", "DEFAULT_CHUNK"]
+__all__ = ["Simulation", "RunResult", "RunTally", "join_records", "simulate", "finish", "DEFAULT_CHUNK"]

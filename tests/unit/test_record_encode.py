@@ -97,11 +97,8 @@ def test_compression_choices_and_their_files_hold_the_same_messages(tmp_path):
     for bad in ("gzip", "lz4:3", "zstd:x", "zstd:99", "auto:1"):
         with pytest.raises(ValueError, match="compression"):
             parse_compression(bad)
-    rng = np.random.default_rng(5)
     m, N = 1500, 4
-    rec = rng.standard_normal((m, len(RECORD_FIELDS)))
-    rec[:, RECORD_FIELDS.index("t")] = np.arange(m) * 1e-3
-    ys, us = rng.standard_normal((m, 2 * N + 4)), rng.standard_normal((m, N - 1))
+    rec, ys, us = _blocks(m, N, 5)
     out = []
     for c in ("zstd", "zstd:1", "zstd:-3", "lz4", "none"):
         path = tmp_path / f"{c.replace(':', '_')}.mcap"
