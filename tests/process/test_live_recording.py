@@ -148,7 +148,7 @@ def test_a_dashboard_stopped_while_its_loop_records_leaves_a_finished_file(tmp_p
         r = bus.record("start")
         assert r["ok"], r
         path = r["recording"]["file"]
-        t0 = bus.t
+        t0 = r["recording"]["t_start"]  # the loop's t when it began: the bus's t lags it
         wait_for(lambda: bus.t > t0 + 2.0, 60, "two seconds of robot time recorded")
         serve.send_signal(signal.SIGTERM)
         assert exit_code(serve, 60) == 0
