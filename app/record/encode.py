@@ -1,13 +1,12 @@
-"""The fast per-period encoder: a chunk of periods to complete MCAP Message records in two passes.
+"""The fast per-period encoder: a chunk of periods to complete MCAP Message records in one pass.
 
-Per chunk and channel, orjson formats the whole float block (one row per period, the
-columns in message order) at once; a compiled kernel (no GIL held) then walks that text and
-writes, per row, the MCAP Message record: its header (opcode, length, channel, sequence,
-log and publish time) and the JSON object, built from a template of the message's literal
-bytes (keys, brackets, commas, ``true``/``false``) with the row's numbers and the period
-indices n and k put in. The messages are the reference encoder's (``schema.encode_states``
-and friends: msgspec, one object per period) value for value: orjson writes the same
-shortest round-trip floats, and null for NaN and infinities, as msgspec does.
+Per chunk and channel, a compiled kernel (no GIL held) takes the float block (one row per
+period, the columns in message order) and writes, per row, the MCAP Message record: its
+header (opcode, length, channel, sequence, log and publish time) and the JSON object, built
+from a template of the message's literal bytes (keys, brackets, commas, ``true``/``false``)
+with the row's numbers (``floatfmt``: shortest round-trip text, null for NaN and infinities)
+and the period indices n and k put in. The messages are the reference encoder's
+(``schema.encode_states`` and friends: msgspec, one object per period) byte for byte.
 """
 from __future__ import annotations
 
@@ -15,10 +14,10 @@ import json
 from functools import cache
 
 import numpy as np
-import orjson
 from numba import int64, uint64
 
 from snakevhc.app.record import schema
+from snakevhc.app.record.floatfmt import MAX_LEN, put_double
 from snakevhc.sim.jit import njit
 
 MSG_HEADER = 31  # opcode u8, record length u64, channel u16, sequence u32, log time u64, publish time u64
@@ -99,23 +98,21 @@ def _put_int(out, o, v):
 
 
 @njit(nogil=True)
-def assemble(src, lit, lit_off, slots, m, n0, k0, ns0, T_ns, cid, seq0, out, offs):
-    """Write m Message records into out (offs: each record's start); returns (bytes written, src read).
+def assemble(bits, lit, lit_off, slots, m, n0, k0, ns0, T_ns, cid, seq0, out, offs):
+    """Write m Message records into out (offs: each record's start); returns the bytes written.
 
-    src is orjson's text of an (m, n_float) block: ``[[a,b,...],[...],...]``; each float
-    slot of the template takes the next number (up to its ',' or ']') of the row. The byte
-    positions are unsigned, so the copy loops carry no negative-index wraparound test
-    (a third less time per byte).
+    bits is the (m, n_float) block's doubles as uint64; each float slot of the template takes the
+    row's next one, formatted in place (``floatfmt.put_double``). The byte positions are unsigned,
+    so the copy loops carry no negative-index wraparound test (a third less time per byte).
     """
     one = uint64(1)
-    pos = one  # after the outer '['
     o = uint64(0)
     S = slots.shape[0]
     for i in range(m):
         h = o
         offs[i] = h
         o += uint64(MSG_HEADER)
-        pos += one  # the row's '['
+        f = 0
         for s in range(S):
             a = uint64(lit_off[s])
             b = uint64(lit_off[s + 1])
@@ -125,18 +122,12 @@ def assemble(src, lit, lit_off, slots, m, n0, k0, ns0, T_ns, cid, seq0, out, off
                 a += one
             sl = slots[s]
             if sl == FLOAT_SLOT:
-                c = src[pos]
-                while c != 44 and c != 93:  # ',' or ']'
-                    out[o] = c
-                    o += one
-                    pos += one
-                    c = src[pos]
-                pos += one
+                o = put_double(out, o, bits[i, f])
+                f += 1
             elif sl == N_SLOT:
                 o = uint64(_put_int(out, int64(o), n0 + i))
             elif sl == K_SLOT:
                 o = uint64(_put_int(out, int64(o), k0 + i))
-        pos += one  # ',' between rows, or the closing ']'
         log = ns0 + T_ns * i
         out[h] = _OPCODE_MESSAGE
         _put_le(out, h + one, int64(o - h) - 9, 8)
@@ -144,10 +135,7 @@ def assemble(src, lit, lit_off, slots, m, n0, k0, ns0, T_ns, cid, seq0, out, off
         _put_le(out, h + uint64(11), (seq0 + i) & 0xFFFFFFFF, 4)
         _put_le(out, h + uint64(15), log, 8)
         _put_le(out, h + uint64(23), log, 8)
-    return int64(o), int64(pos)
-
-
-_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+    return int64(o)
 
 
 def encode_block(tmpl: Template, block: np.ndarray, n0: int, k0: int, ns0: int, T_ns: int, cid: int, seq0: int):
@@ -161,14 +149,11 @@ def encode_block(tmpl: Template, block: np.ndarray, n0: int, k0: int, ns0: int, 
         raise ValueError(f"block of shape {block.shape} for a message of {tmpl.n_float} numbers")
     if m == 0:
         return np.zeros(0, np.uint8), np.zeros(0, np.int64)
-    src = np.frombuffer(orjson.dumps(block, option=_NUMPY), dtype=np.uint8)
-    per_row = MSG_HEADER + len(tmpl.lit) + _INT_MAX * tmpl.n_int
-    out = np.empty(m * per_row + len(src), dtype=np.uint8)
+    per_row = MSG_HEADER + len(tmpl.lit) + _INT_MAX * tmpl.n_int + MAX_LEN * tmpl.n_float
+    out = np.empty(m * per_row, dtype=np.uint8)
     offs = np.empty(m, dtype=np.int64)
-    o, pos = assemble(src, tmpl.lit, tmpl.lit_off, tmpl.slots, m, int(n0), int(k0), int(ns0), int(T_ns),
-                      int(cid), int(seq0), out, offs)
-    if pos != len(src):  # a number that is not one token: never from orjson's float arrays
-        raise RuntimeError(f"encoder read {pos} of {len(src)} bytes of the block's text")
+    o = assemble(block.view(np.uint64), tmpl.lit, tmpl.lit_off, tmpl.slots, m, int(n0), int(k0), int(ns0),
+                 int(T_ns), int(cid), int(seq0), out, offs)
     return out[:o], offs
 
 

@@ -3,14 +3,15 @@
 ``McapRecorder`` owns the file: channels with JSON schemas (see ``schema``), the metadata
 record ``snakevhc`` (kind, robot, format version, control period; written at the start and,
 completed, at close: the last one holds), and one message per
-period on state/cmd/telemetry. A chunk of periods is encoded at once (``encode``: orjson
-formats each channel's float block, a compiled kernel builds the Message records), and
+period on state/cmd/telemetry. A chunk of periods is encoded at once (``encode``: a compiled
+kernel formats each channel's float block into its Message records), and
 the open MCAP chunk is compressed while it fills, so closing the file leaves little to do.
 
 ``BackgroundRecorder`` runs the same recorder in a writer thread: the loop hands over its
 chunk's arrays (no copy, no pickling) and goes on. The compiled loop and the encoder's
-kernel run without the GIL, zstd compression releases it too; only orjson's formatting and
-a little glue hold it, so the writer gets the second core while the loop keeps the first.
+kernel run without the GIL, zstd compression releases it too; only a little glue holds it, so
+the writer gets the second core while the loop keeps the first (with orjson formatting the
+floats under the GIL, the loop waited ~7 ms for it in a 0.3 s run; now ~2 ms).
 
 Compression: ``auto`` (the default: each chunk zstd, except a chunk begun while the background
 writer is behind the loop, which is stored uncompressed, so recording never holds the loop back

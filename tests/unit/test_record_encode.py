@@ -1,4 +1,4 @@
-"""The fast per-period encoder gives the reference encoder's messages, value for value and bit for bit."""
+"""The fast per-period encoder gives the reference encoder's messages, byte for byte (so value for value)."""
 import json
 import struct
 
@@ -49,32 +49,41 @@ def _block(rng, m, c, nonfinite=False):
     return x
 
 
-def _decode(tmpl, block, n0, k0):
+def _payloads(tmpl, block, n0, k0):
     data, offs = encode.encode_block(tmpl, block, n0, k0, 0, 1_000_000, 1, 0)
-    return [json.loads(p) for p in encode.split_records(data, offs)]
+    return encode.split_records(data, offs)
+
+
+def _decode(tmpl, block, n0, k0):
+    return [json.loads(p) for p in _payloads(tmpl, block, n0, k0)]
+
+
+def _same_bytes(tmpl, block, n0, k0, ref, where):
+    """The fast payloads equal the reference encoder's bytes, and decode to its values."""
+    fast = _payloads(tmpl, block, n0, k0)
+    assert fast == list(ref), where
+    _same([json.loads(p) for p in fast], [json.loads(b) for b in ref], where)
+    return [json.loads(p) for p in fast]
 
 
 @pytest.mark.parametrize("nonfinite", [False, True])
-def test_fast_messages_decode_to_the_reference_values(nonfinite):
+def test_fast_messages_are_the_reference_encoders_bytes(nonfinite):
     rng = np.random.default_rng(7 + nonfinite)
     m = 400
     for j in (1, 9):
         t = _block(rng, m, 1, nonfinite)[:, 0]
         ys, us = _block(rng, m, 2 * j + 6, nonfinite), _block(rng, m, j, nonfinite)
         n0, k0 = 2**40 + 3, 17
-        fast = _decode(encode.state_template(j), np.column_stack((t, ys)), n0, k0)
-        ref = [json.loads(b) for b in schema.encode_states(n0, k0, t, ys)]
-        _same(fast, ref, "state")
+        _same_bytes(encode.state_template(j), np.column_stack((t, ys)), n0, k0,
+                    schema.encode_states(n0, k0, t, ys), "state")
         for estop in (False, True):
-            fast = _decode(encode.cmd_template(j, estop), np.column_stack((t, us)), n0, k0)
-            ref = [json.loads(b) for b in schema.encode_cmds(n0, k0, t, us, estop)]
-            _same(fast, ref, "cmd")
+            _same_bytes(encode.cmd_template(j, estop), np.column_stack((t, us)), n0, k0,
+                        schema.encode_cmds(n0, k0, t, us, estop), "cmd")
     rec = _block(rng, m, len(RECORD_FIELDS), nonfinite)
-    fast = _decode(encode.record_template(RECORD_FIELDS), rec[:, encode.record_columns(RECORD_FIELDS)], 0, 0)
-    ref = [json.loads(b) for b in schema.encode_records(0, 0, RECORD_FIELDS, rec)]
-    _same(fast, ref, "telemetry")
+    fast = _same_bytes(encode.record_template(RECORD_FIELDS), rec[:, encode.record_columns(RECORD_FIELDS)], 0, 0,
+                       schema.encode_records(0, 0, RECORD_FIELDS, rec), "telemetry")
     if nonfinite:  # the schema's rule: NaN and infinities are written as null
-        assert fast[0]["t"] is None and ref[0]["t"] is None
+        assert fast[0]["t"] is None
 
 
 def test_finite_floats_round_trip_exactly():
