@@ -28,6 +28,9 @@ CHUNK = 10_000
 # periods per chunk when recording: the writer encodes a chunk while the loop runs the next, so
 # the file is finished one chunk's encoding after the loop's last period
 RECORD_CHUNK = 500
+# the end of a recorded run: once fewer than two chunks are left, each is half of what is left, down to
+# TAIL periods, so the writer is left with a small chunk when the loop stops, not a whole one (~3 ms at 500)
+TAIL = 50
 PHYSICAL_EVENTS = ("estop", "reset")
 
 
@@ -140,13 +143,15 @@ class Session:
             return self.sim.advance_captured(0)  # the empty records, measurements and torques
         return tuple(np.concatenate([p[i] for p in parts]) for i in (1, 2, 3))
 
-    def _chunks(self, n: int, chunk: int | None):
-        """Run up to n periods chunk by chunk, each recorded; yields (k0, records, ys, us) per chunk."""
+    def _chunks(self, n: int, chunk: int | None, taper: bool = False):
+        """Run up to n periods chunk by chunk, each recorded; yields (k0, records, ys, us) per chunk.
+        ``taper``: the last chunks are half of what is left, down to TAIL periods (the end of a recorded run)."""
         if chunk is None:
             chunk = CHUNK if self.recorder is None else RECORD_CHUNK
+        taper = taper and self.recorder is not None
         left = int(n)
         while left > 0 and self.sim.status == STATUS_OK:
-            m = min(chunk, left)
+            m = min(chunk, max(TAIL, left // 2), left) if taper else min(chunk, left)
             k0 = self.sim.k
             rec, ys, us = self.sim.advance_captured(m, estop=self.estopped)
             self.note_periods(k0, rec, ys, us, self.estopped)  # the recorder may keep these arrays: fresh per chunk
@@ -210,7 +215,7 @@ class Session:
             if self.n >= total or self.sim.status != STATUS_OK:
                 break
             stop = acts[i].n if i < len(acts) else total
-            for k0, rec, _, _ in self._chunks(min(stop, total) - self.n, None):
+            for k0, rec, _, _ in self._chunks(min(stop, total) - self.n, None, taper=stop >= total):
                 if keep:
                     kept.append(rec)
                 if tally is not None:

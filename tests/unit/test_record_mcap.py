@@ -190,3 +190,31 @@ def test_the_tally_of_a_run_with_a_reset_keeps_each_stretch_on_its_own_count():
     tally.add(b[400:], 400)
     res = tally.result(0, 0.7, 0.0)
     assert res.records.tobytes() == np.concatenate([a[::7], b[::7]]).tobytes()
+
+
+def test_a_recorded_run_hands_over_its_last_periods_in_halving_chunks(tmp_path):
+    """The end of a recorded run: chunks of 500 until fewer than two are left, then half of what is left,
+    down to TAIL, so the writer is left with a small chunk when the loop stops; a stretch before an action
+    is not tapered."""
+    from snakevhc.app.record.session import TAIL, Action, Session
+
+    class Sizes:  # the recorder interface, keeping the chunk sizes it is handed
+        def __init__(self):
+            self.m = []
+
+        def periods(self, n0, ns0, T_ns, k0, rec, ys, us, estop=False):
+            self.m.append(len(rec))
+
+        def message(self, *a):
+            pass
+
+        def set_meta(self, **kw):
+            pass
+
+        def close(self):
+            pass
+
+    rec = Sizes()
+    Session(_sc(3.0), recorder=rec).run(3000, script=[Action(1200, "params", values={"gains.v": 0.04})])
+    assert sum(rec.m) == 3000 and TAIL == 50
+    assert rec.m == [500, 500, 200, 500, 500, 400, 200, 100, 50, 50]
