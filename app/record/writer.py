@@ -13,9 +13,11 @@ kernel run without the GIL, zstd compression releases it too; only a little glue
 the writer gets the second core while the loop keeps the first (with orjson formatting the
 floats under the GIL, the loop waited ~7 ms for it in a 0.3 s run; now ~2 ms).
 
-Compression: ``auto`` (the default: each chunk zstd, except a chunk begun while the background
-writer is behind the loop, which is stored uncompressed, so recording never holds the loop back
-for compression; a writer that keeps up, as at real-time rates, compresses every chunk),
+Compression: ``auto`` (the default: each chunk zstd, except while the background writer is behind
+the loop: a zstd chunk then ends at the next block, and a chunk begun behind is stored
+uncompressed, so recording never holds the loop back for compression; once the loop has stopped
+and waits for the file, the writer is behind by definition; a writer that keeps up, as at
+real-time rates, compresses every chunk),
 ``zstd`` (every chunk; zstd's fast strategy tuned for this JSON, ``ZSTD_FAST``: as small as level 1
 and about 2.5x faster than zstd's default level 3, 0.75x the time of level 1),
 ``zstd:LEVEL`` (e.g. ``zstd:-3``, faster and larger), ``lz4`` or
@@ -152,6 +154,12 @@ class _StreamChunk:
     def count(self) -> int:
         return self._size + self.record_writer.count
 
+    def cut_when_behind(self) -> bool:
+        """True when this compressed chunk should end now: auto, and the writer is behind (the next one is
+        then stored; see _begin)."""
+        return (self.mode == "auto" and self.compression != "none" and self.num_messages > 0
+                and self._behind is not None and self._behind())
+
     def _push(self, data) -> None:
         self._size += len(data)
         if self._crc_on:
@@ -229,7 +237,10 @@ class _Writer(Writer):
         st.message_end_time = max(st.message_end_time, hi)
         st.channel_message_counts[cid] += m
         st.message_count += m
-        self._Writer__chunk_builder.add_block(data, cid, logs, offsets)
+        cb = self._Writer__chunk_builder
+        if cb.cut_when_behind():  # auto: no compressing while the loop waits for the file: a new, stored chunk
+            self._Writer__finalize_chunk()
+        cb.add_block(data, cid, logs, offsets)
         self._Writer__maybe_finalize_chunk()
 
     def _Writer__finalize_chunk(self):  # replaces Writer.__finalize_chunk (same records, streamed data)
@@ -439,8 +450,9 @@ class BackgroundRecorder:
     afterwards: ``Session`` hands over each chunk's fresh arrays). ``pending`` bounds the
     queued calls: when the writer falls that far behind, the loop waits for it
     (``waited_s`` says how long in total). ``writer_cpu_s`` is the writer thread's CPU time.
-    With compression auto the writer is behind when ``BEHIND`` calls wait in its queue: the
-    chunk it then begins is stored uncompressed (``chunks`` counts each kind, after close).
+    With compression auto the writer is behind when ``BEHIND`` calls wait in its queue, or once
+    ``close`` waits for it: a zstd chunk then ends, and the chunk it begins is stored uncompressed
+    (``chunks`` counts each kind, after close).
     """
 
     BEHIND = 1
@@ -449,6 +461,7 @@ class BackgroundRecorder:
                  compression: str = "auto", pending: int = 64, extra_meta=None):
         self.path = str(path)
         self._q: queue.Queue = queue.Queue(maxsize=max(1, int(pending)))
+        self._closing = False
         self._rec = McapRecorder(path, robot=robot, kind=kind, record_fields=record_fields,
                                  compression=compression, extra_meta=extra_meta, behind=self._behind)
         self.chunks: dict = {}
@@ -462,7 +475,8 @@ class BackgroundRecorder:
         self._thread.start()
 
     def _behind(self) -> bool:
-        return self._q.qsize() >= self.BEHIND
+        """The loop is ahead: BEHIND calls wait in the queue, or it waits for the file (closing)."""
+        return self._closing or self._q.qsize() >= self.BEHIND
 
     def _run(self):
         c0 = time.thread_time()
@@ -510,6 +524,7 @@ class BackgroundRecorder:
         if self.closed:
             return
         self.closed = True
+        self._closing = True
         t0 = time.perf_counter()
         self._q.put(None)
         self._thread.join(timeout)

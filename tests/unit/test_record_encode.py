@@ -187,33 +187,48 @@ def _chunk_kinds(path) -> list[str]:
     return kinds
 
 
-def test_auto_stores_the_chunks_begun_while_the_writer_is_behind(tmp_path):
-    """auto: zstd chunk by chunk, except where the writer says it is behind; the messages are the same."""
-    import itertools
-    m, N = 1500, 4
-    rec, ys, us = _blocks(m, N, 9)
-    answers = itertools.cycle([False, True, True])
-    files = {}
-    for c, behind in (("auto", lambda: next(answers)), ("zstd", None)):
-        path = files[c] = tmp_path / f"{c}.mcap"
-        w = McapRecorder(path, record_fields=RECORD_FIELDS, compression=c, chunk_size=64 << 10, behind=behind)
-        for i in range(0, m, 250):
-            w.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + 250], ys[i:i + 250], us[i:i + 250])
-        w.close()
-        kinds = _chunk_kinds(path)
-        assert w.chunks == {k or "none": kinds.count(k) for k in set(kinds)}
-    assert set(_chunk_kinds(files["zstd"])) == {"zstd"}
-    kinds = _chunk_kinds(files["auto"])
-    assert kinds.count("") >= kinds.count("zstd") >= 3  # one chunk in three begun on time
-    with open(files["auto"], "rb") as f:
+def _auto_file(path, rec, ys, us, behind_per_block, blk, chunk_size):
+    """An auto recording whose writer is behind during the blocks marked True."""
+    state = {"behind": False}
+    w = McapRecorder(path, record_fields=RECORD_FIELDS, compression="auto", chunk_size=chunk_size,
+                     behind=lambda: state["behind"])
+    for b, behind in enumerate(behind_per_block):
+        state["behind"] = behind
+        i = b * blk
+        w.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
+    w.close()
+    with open(path, "rb") as f:
         summ = make_reader(f, validate_crcs=True).get_summary()
-    assert [ci.compression for ci in summ.chunk_indexes] == kinds
-    assert list(iter_all(files["auto"])) == list(iter_all(files["zstd"]))
+    return w, [(ci.compression, ci.message_start_time // 1_000_000, ci.message_end_time // 1_000_000)
+               for ci in summ.chunk_indexes]
+
+
+def test_auto_cuts_the_compressed_chunk_when_the_writer_falls_behind(tmp_path):
+    """auto: a zstd chunk ends at the first block handed over while the writer is behind, and the next
+    chunk, begun behind, is stored; one begun on time is zstd again. The messages are the same."""
+    m, N, blk = 2000, 4, 250
+    rec, ys, us = _blocks(m, N, 9)
+    # one chunk holds the whole run unless it is cut: chunks end where the writer fell behind, or at close
+    w, chunks = _auto_file(tmp_path / "auto.mcap", rec, ys, us, [False, False, True, False, False], blk, 64 << 20)
+    assert chunks == [("zstd", 0, 499), ("", 500, 1249)]
+    assert w.chunks == {"zstd": 1, "none": 1}
+    # small chunks: each is zstd or stored by what the writer said when the one before it ended
+    w, chunks = _auto_file(tmp_path / "small.mcap", rec, ys, us, [False, True, True, False, False, False, True, False],
+                           blk, 64 << 10)
+    assert chunks[0][0] == "zstd" and chunks[0][2] < blk  # cut at the first block handed over behind
+    assert {c[0] for c in chunks} == {"zstd", ""} and sum(w.chunks.values()) == len(chunks)
+    zs = McapRecorder(tmp_path / "zstd.mcap", record_fields=RECORD_FIELDS, compression="zstd", chunk_size=64 << 10)
+    for i in range(0, m, blk):
+        zs.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
+    zs.close()
+    assert set(_chunk_kinds(tmp_path / "zstd.mcap")) == {"zstd"}
+    assert list(iter_all(tmp_path / "small.mcap")) == list(iter_all(tmp_path / "zstd.mcap"))
 
 
 def test_the_background_writer_falls_back_to_stored_chunks_while_its_queue_is_full(tmp_path):
-    """A real writer thread handed 40 blocks at once: the chunks it begins with blocks still queued are
-    stored, the first (begun before anything was queued) and those after the queue drained are zstd."""
+    """A real writer thread handed 40 blocks at once: the first chunk (begun before anything was queued)
+    is zstd, cut when blocks wait; what it writes with blocks still queued, and after close() asked for
+    the file, is stored."""
     m, N, blk = 20_000, 10, 500
     rec, ys, us = _blocks(m, N, 3)
     bg = BackgroundRecorder(tmp_path / "bg.mcap", record_fields=RECORD_FIELDS)  # compression auto, the default
@@ -221,7 +236,7 @@ def test_the_background_writer_falls_back_to_stored_chunks_while_its_queue_is_fu
         bg.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
     bg.close()
     kinds = _chunk_kinds(tmp_path / "bg.mcap")
-    assert kinds[0] == "zstd" and "" in kinds
+    assert kinds[0] == "zstd" and kinds[-1] == ""
     assert bg.chunks == {k or "none": kinds.count(k) for k in set(kinds)}
     ref = McapRecorder(tmp_path / "ref.mcap", record_fields=RECORD_FIELDS, compression="zstd")
     for i in range(0, m, blk):
