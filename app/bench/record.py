@@ -10,7 +10,7 @@ the ratio the median of the pairs'), for each compression: auto (the default), z
 chunk, and none. Also per compression: the loop's own wall and CPU time, the writer
 thread's CPU time, how many chunks auto compressed, the file's size; once with the writer in
 the loop's own thread (the writer's cost per period); a 600 s run with the default (ratio
-and size, measured; extrapolated from the shorter run with --quick) and the 600 s size with
+and size, measured over 5 pairs; extrapolated from the shorter run with --quick) and the 600 s size with
 zstd on every chunk (what a recording made at real-time rate takes); the wall time of a 60 s
 shadow run.
 """
@@ -30,6 +30,7 @@ from snakevhc.app.scenario import load_scenario
 
 TARGET = 1.05  # file finished / headless loop
 COMPRESSIONS = ("auto", "zstd", "none")  # auto is the default
+PAIRS_600 = 5  # 600 s pairs (~7 s each): the machine's speed drifts by several % between them
 
 
 def _scenario(duration):
@@ -122,13 +123,14 @@ def bench_record(quick: bool = False) -> dict:
     else:
         sc600 = _scenario(600.0)
         h600, r600 = [], []
-        for _ in range(3):
+        for _ in range(PAIRS_600):
             h600.append(_headless(sc600)[0])
             r600.append(_recorded(sc600, path, "auto"))
         out["headless_600s_s"] = statistics.median(h600)
         out["record_600s_total_s"] = statistics.median(r["total"] for r in r600)
         out["ratios_600s"] = [r["total"] / h for r, h in zip(r600, h600)]
         out["ratio_600s"] = statistics.median(out["ratios_600s"])
+        out["pairs_600s"] = PAIRS_600
         out["met_600s"] = out["ratio_600s"] <= TARGET
         out["size_600s_mb"] = r600[-1]["size"] / 1e6
         out["messages_600s"] = {k: c.count for k, c in open_recording(path).channels.items()}
@@ -159,7 +161,8 @@ def show(r: dict) -> None:
                       for c in COMPRESSIONS))
     if r["size_600s_measured"]:
         print(f"  600 s run, the default: {r['ratio_600s']:.2f}x, {verdict(r['met_600s'])} "
-              f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of 3)")
+              f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of "
+              f"{r['pairs_600s']} pairs, {min(r['ratios_600s']):.2f}-{max(r['ratios_600s']):.2f})")
     print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
           f"load average {r['load_avg_1min']:.1f}:")
     print(f"  headless loop (snakevhc run)       {r['headless_s']:.3f} s (loop CPU {r['headless_cpu_s']:.3f} s)")
