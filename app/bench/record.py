@@ -6,12 +6,12 @@ file). The headless loop is ``snakevhc run``'s (``simulate`` keeping no records,
 streamed) and the recorded run is ``snakevhc run --out FILE.mcap``'s (``record_run``, the
 same), on the paper circle (N = 10, 1 kHz), measured side by side in one run, interleaved so
 that machine load hits all alike (each recorded run paired with the headless run just before it,
-the ratio the median of the pairs'), for each compression: auto (the default), zstd on every
-chunk, and none. Also per compression: the loop's own wall and CPU time, the writer
+the ratio the median of the pairs'), for each compression: auto (the default; three pairs per
+rep), zstd on every chunk, and none (one each). Also per compression: the loop's own wall and CPU time, the writer
 thread's CPU time, how many chunks auto compressed, the file's size; once with the writer in
 the loop's own thread (the writer's cost per period); a 600 s run with the default (ratio
-and size, measured over 5 pairs; extrapolated from the shorter run with --quick) and the 600 s size with
-zstd on every chunk (what a recording made at real-time rate takes); the wall time of a 60 s
+and size, measured over 5 pairs; extrapolated from the shorter run with --quick) and the 600 s
+size with zstd on every chunk (what a recording made at real-time rate takes); the wall time of a 60 s
 shadow run.
 """
 from __future__ import annotations
@@ -30,6 +30,9 @@ from snakevhc.app.scenario import load_scenario
 
 TARGET = 1.05  # file finished / headless loop
 COMPRESSIONS = ("auto", "zstd", "none")  # auto is the default
+# each rep: the default three times, the others once, interleaved; the default's verdict is the median of
+# 3 x reps pairs, since one pair here drifts by up to 10% in the machine's noisy spells
+ORDER = ("auto", "zstd", "auto", "none", "auto")
 PAIRS_600 = 5  # 600 s pairs (~7 s each): the machine's speed drifts by several % between them
 
 
@@ -75,7 +78,7 @@ def bench_record(quick: bool = False) -> dict:
     base, base_cpu = [], []
     runs = {c: [] for c in COMPRESSIONS}
     for _ in range(reps):  # interleaved, so machine load hits all alike
-        for c in COMPRESSIONS:
+        for c in ORDER:
             w, cpu = _headless(sc)
             base.append(w)
             base_cpu.append(cpu)
@@ -104,7 +107,7 @@ def bench_record(quick: bool = False) -> dict:
         ratio = statistics.median(r["total"] / r["pair"] for r in rs)
         out["compressions"][c] = {
             "total_s": med["total"], "ratio": ratio, "met": ratio <= TARGET,
-            "ratios": [r["total"] / r["pair"] for r in rs],
+            "ratios": [r["total"] / r["pair"] for r in rs], "pairs": len(rs),
             "loop_s": med["loop"], "loop_ratio": statistics.median(r["loop"] / r["pair"] for r in rs),
             "loop_cpu_s": med["loop_cpu"],
             "writer_cpu_s": med["writer_cpu"], "writer_cpu_us_per_period": 1e6 * med["writer_cpu"] / n,
@@ -156,14 +159,14 @@ def show(r: dict) -> None:
         return "met" if ok else "NOT met"
     cs = r["compressions"]
     print(f"target: recorded run's file finished within {r['target_ratio']:.2f}x the headless loop (median of "
-          f"{r['reps']} pairs): "
-          + "; ".join(f"{c}{' (the default)' if c == 'auto' else ''} {cs[c]['ratio']:.2f}x, {verdict(cs[c]['met'])}"
-                      for c in COMPRESSIONS))
+          f"the pairs): "
+          + "; ".join(f"{c}{' (the default)' if c == 'auto' else ''} {cs[c]['ratio']:.2f}x over {cs[c]['pairs']}, "
+                      f"{verdict(cs[c]['met'])}" for c in COMPRESSIONS))
     if r["size_600s_measured"]:
         print(f"  600 s run, the default: {r['ratio_600s']:.2f}x, {verdict(r['met_600s'])} "
               f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of "
               f"{r['pairs_600s']} pairs, {min(r['ratios_600s']):.2f}-{max(r['ratios_600s']):.2f})")
-    print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), median of {r['reps']}, "
+    print(f"paper circle, {r['robot_s']:g} s at 1 kHz ({r['periods']} periods), medians over the pairs, "
           f"load average {r['load_avg_1min']:.1f}:")
     print(f"  headless loop (snakevhc run)       {r['headless_s']:.3f} s (loop CPU {r['headless_cpu_s']:.3f} s)")
     for c in COMPRESSIONS:

@@ -1,6 +1,6 @@
 """`snakevhc bench record --quick` runs end to end and reports what it says it measures (no timing asserted:
 the figures are the bench's to print, not a test's to judge)."""
-from snakevhc.app.bench.record import COMPRESSIONS, bench_record, show
+from snakevhc.app.bench.record import COMPRESSIONS, ORDER, bench_record, show
 
 
 def test_bench_record_reports_every_compression_and_the_files_it_wrote(capsys):
@@ -9,7 +9,8 @@ def test_bench_record_reports_every_compression_and_the_files_it_wrote(capsys):
     assert r["messages"] == {"scenario": 1, "state": n, "cmd": n, "telemetry": n}
     for c in COMPRESSIONS:
         x = r["compressions"][c]
-        assert len(x["ratios"]) == r["reps"] and x["ratio"] > 0 and x["met"] == (x["ratio"] <= r["target_ratio"])
+        assert len(x["ratios"]) == x["pairs"] == r["reps"] * ORDER.count(c)
+        assert x["ratio"] > 0 and x["met"] == (x["ratio"] <= r["target_ratio"])
         assert x["size_mb"] > 0 and x["writer_cpu_s"] > 0
     cs = r["compressions"]
     assert cs["zstd"]["compressed_fraction"] == 1.0 and cs["none"]["compressed_fraction"] == 0.0
