@@ -16,7 +16,8 @@ from pathlib import Path
 import numba
 
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ("sim", "control", "app/runtime", "app/bench/core.py", "app/bench/sweep.py", "app/record/encode.py")
+_SOURCES = ("sim", "control", "app/runtime", "app/bench/core.py", "app/bench/sweep.py", "app/record/encode.py",
+            "app/record/floatfmt.py")
 
 
 def source_key() -> str:
