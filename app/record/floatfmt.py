@@ -5,11 +5,12 @@ holding the GIL, and the loop thread waited for it (measured: ~2 % of a full-rat
 time, the loop blocked on the GIL 50 times in 120 chunks). No library formats floats from
 compiled code without the GIL, so this is Ryu (Ulf Adams, "Ryū: fast float-to-string
 conversion", PLDI 2018; the reference implementation's d2s.c, tables computed here from
-their definition), written for numba: ``put_double(out, o, bits)`` writes a double (its IEEE bits) at
-``out[o:]`` and returns the end. The text is msgspec's (the reference encoder, ``schema``) byte for byte:
-plain digits for 1e-5 <= |x| < 1e16 (``13.0``, ``0.0000625``), else ``2.5e-6``/``1e16``;
-``-0.0``; null for NaN and infinities (the schema's rule). tests/unit/test_record_floatfmt.py
-holds it to msgspec and to Python's ``repr`` digits over random bit patterns of every exponent.
+their definition), written for numba: ``put_double(out, o, bits)`` writes a double (given
+as its IEEE bits) at ``out[o:]`` and returns the end. The text is msgspec's (the reference
+encoder, ``schema``) byte for byte: plain digits for 1e-5 <= |x| < 1e16 (``13.0``,
+``0.0000625``), else ``2.5e-6``/``1e16``; ``-0.0``; null for NaN and infinities (the
+schema's rule). tests/unit/test_record_floatfmt.py holds it to msgspec and to Python's
+``repr`` digits over random bit patterns of every exponent.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ _ONE = np.uint64(1)
 
 
 def _tables() -> tuple[np.ndarray, np.ndarray]:
-    """Ryu's 128-bit tables as (lo, hi) uint64 pairs: ceil-ish 2^k / 5^q and the top 125 bits of 5^i."""
+    """Ryu's 128-bit tables as (lo, hi) uint64 pairs: floor(2^k / 5^q) + 1 with k = bitlength(5^q) - 1 + 125,
+    and the top 125 bits of 5^i."""
     mask = (1 << 64) - 1
     inv = np.zeros((342, 2), np.uint64)
     pow5 = np.zeros((326, 2), np.uint64)
