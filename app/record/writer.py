@@ -461,7 +461,6 @@ class BackgroundRecorder:
                  compression: str = "auto", pending: int = 64, extra_meta=None):
         self.path = str(path)
         self._q: queue.Queue = queue.Queue(maxsize=max(1, int(pending)))
-        self._closing = False
         self._rec = McapRecorder(path, robot=robot, kind=kind, record_fields=record_fields,
                                  compression=compression, extra_meta=extra_meta, behind=self._behind)
         self.chunks: dict = {}
@@ -475,8 +474,9 @@ class BackgroundRecorder:
         self._thread.start()
 
     def _behind(self) -> bool:
-        """The loop is ahead: BEHIND calls wait in the queue, or it waits for the file (closing)."""
-        return self._closing or self._q.qsize() >= self.BEHIND
+        """The loop is ahead: BEHIND calls wait in the queue (close's end marker counts, so once the loop
+        waits for the file the writer is behind)."""
+        return self._q.qsize() >= self.BEHIND
 
     def _run(self):
         c0 = time.thread_time()
@@ -524,7 +524,6 @@ class BackgroundRecorder:
         if self.closed:
             return
         self.closed = True
-        self._closing = True
         t0 = time.perf_counter()
         self._q.put(None)
         self._thread.join(timeout)
