@@ -5,8 +5,8 @@ The target: the recorded run's FILE finished within 1.05x the headless loop's wa
 file). The headless loop is ``snakevhc run``'s (``simulate`` keeping no records, metrics
 streamed) and the recorded run is ``snakevhc run --out FILE.mcap``'s (``record_run``, the
 same), on the paper circle (N = 10, 1 kHz), measured side by side in one run, interleaved so
-that machine load hits all alike (each recorded run paired with the headless run just before it,
-the ratio the median of the pairs'), for each compression: auto (the default; three pairs per
+that machine load hits all alike (each recorded run held to the mean of the headless runs just
+before and after it, the ratio the median of these pairs'), for each compression: auto (the default; three pairs per
 rep), zstd on every chunk, and none (one each). Also per compression: the loop's own wall and CPU time, the writer
 thread's CPU time, how many chunks auto compressed, the file's size; once with the writer in
 the loop's own thread (the writer's cost per period); a 600 s run with the default (ratio
@@ -65,6 +65,12 @@ def _recorded(sc, path, compression) -> dict:
             "size": os.path.getsize(path)}
 
 
+def _between(before: float, after: float) -> float:
+    """The headless time a recorded run is held to: the mean of the headless runs just before and just
+    after it, which cancels a drift of the machine's speed that is steady over the three runs."""
+    return 0.5 * (before + after)
+
+
 def bench_record(quick: bool = False) -> dict:
     """The figures (see the module docstring)."""
     dur = 20.0 if quick else 60.0
@@ -77,14 +83,18 @@ def bench_record(quick: bool = False) -> dict:
     record_run(_scenario(1.0), path, background=True)
     base, base_cpu = [], []
     runs = {c: [] for c in COMPRESSIONS}
+    order = []
     for _ in range(reps):  # interleaved, so machine load hits all alike
         for c in ORDER:
             w, cpu = _headless(sc)
             base.append(w)
             base_cpu.append(cpu)
             r = _recorded(sc, path, c)
-            r["pair"] = w  # the headless run just before it: ratios are taken pair by pair
             runs[c].append(r)
+            order.append(r)
+    base.append(_headless(sc)[0])  # the last recorded run has a headless run on each side too
+    for i, r in enumerate(order):
+        r["pair"] = _between(base[i], base[i + 1])
     messages = {k: ch.count for k, ch in open_recording(path).channels.items()}
     _fresh(path)
     t0 = time.perf_counter()
@@ -102,8 +112,8 @@ def bench_record(quick: bool = False) -> dict:
         for r in rs:
             for k, v in r["chunks"].items():
                 chunks[k] = chunks.get(k, 0) + v
-        # the median of each recorded run over the headless run just before it: the machine's speed drifts
-        # by several % over seconds here, and a pair shares it where medians of separate runs do not
+        # the median of each recorded run over the headless runs beside it: the machine's speed drifts by
+        # several % over seconds here, and a pair shares it where medians of separate runs do not
         ratio = statistics.median(r["total"] / r["pair"] for r in rs)
         out["compressions"][c] = {
             "total_s": med["total"], "ratio": ratio, "met": ratio <= TARGET,
@@ -129,9 +139,10 @@ def bench_record(quick: bool = False) -> dict:
         for _ in range(PAIRS_600):
             h600.append(_headless(sc600)[0])
             r600.append(_recorded(sc600, path, "auto"))
+        h600.append(_headless(sc600)[0])
         out["headless_600s_s"] = statistics.median(h600)
         out["record_600s_total_s"] = statistics.median(r["total"] for r in r600)
-        out["ratios_600s"] = [r["total"] / h for r, h in zip(r600, h600)]
+        out["ratios_600s"] = [r["total"] / _between(h600[i], h600[i + 1]) for i, r in enumerate(r600)]
         out["ratio_600s"] = statistics.median(out["ratios_600s"])
         out["pairs_600s"] = PAIRS_600
         out["met_600s"] = out["ratio_600s"] <= TARGET
