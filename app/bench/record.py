@@ -34,6 +34,8 @@ COMPRESSIONS = ("auto", "zstd", "none")  # auto is the default
 # 3 x reps pairs, since one pair here drifts by up to 10% in the machine's noisy spells
 ORDER = ("auto", "zstd", "auto", "none", "auto")
 PAIRS_600 = 5  # 600 s pairs (~7 s each): the machine's speed drifts by several % between them
+# the headless runs' spread (p90 - p10 over the median) above which the machine was too noisy to judge
+NOISY = 0.10
 
 
 def _scenario(duration):
@@ -71,6 +73,12 @@ def _between(before: float, after: float) -> float:
     return 0.5 * (before + after)
 
 
+def _spread(walls) -> float:
+    """How much the same headless run varied over the bench: (p90 - p10) / median."""
+    q = statistics.quantiles(walls, n=10)
+    return (q[-1] - q[0]) / statistics.median(walls)
+
+
 def bench_record(quick: bool = False) -> dict:
     """The figures (see the module docstring)."""
     dur = 20.0 if quick else 60.0
@@ -104,7 +112,8 @@ def bench_record(quick: bool = False) -> dict:
     head = statistics.median(base)
     out = {"scenario": "paper-circle", "robot_s": dur, "periods": n, "reps": reps, "target_ratio": TARGET,
            "headless_s": head, "headless_cpu_s": statistics.median(base_cpu), "messages": messages,
-           "compressions": {}}
+           "headless_spread": _spread(base), "compressions": {}}
+    out["noisy"] = out["headless_spread"] > NOISY
     for c, rs in runs.items():
         med = {k: statistics.median(r[k] for r in rs) for k in ("total", "loop", "loop_cpu", "writer_cpu",
                                                                  "waited", "size")}
@@ -173,6 +182,9 @@ def show(r: dict) -> None:
           f"the pairs): "
           + "; ".join(f"{c}{' (the default)' if c == 'auto' else ''} {cs[c]['ratio']:.2f}x over {cs[c]['pairs']}, "
                       f"{verdict(cs[c]['met'])}" for c in COMPRESSIONS))
+    print(f"  the same headless run varied by {100 * r['headless_spread']:.0f}% over the bench (p10 to p90)"
+          + (f": more than {100 * NOISY:.0f}%, the machine was too noisy for these verdicts; run it again"
+             if r["noisy"] else ""))
     if r["size_600s_measured"]:
         print(f"  600 s run, the default: {r['ratio_600s']:.2f}x, {verdict(r['met_600s'])} "
               f"(headless {r['headless_600s_s']:.2f} s, recorded {r['record_600s_total_s']:.2f} s; median of "

@@ -17,6 +17,7 @@ def test_bench_record_reports_every_compression_and_the_files_it_wrote(capsys):
     size = {c: cs[c]["size_mb"] for c in COMPRESSIONS}
     assert size["zstd"] <= size["auto"] * 1.001 and size["auto"] <= size["none"] * 1.001
     assert r["shadow_ok"] and not r["size_600s_measured"]
+    assert r["headless_spread"] >= 0 and r["noisy"] == (r["headless_spread"] > 0.10)
     show(r)
     out = capsys.readouterr().out
     assert out.startswith("target: recorded run's file finished within 1.05x") and "auto (the default)" in out
