@@ -5,14 +5,16 @@ The target: the recorded run's FILE finished within 1.05x the headless loop's wa
 file). The headless loop is ``snakevhc run``'s (``simulate`` keeping no records, metrics
 streamed) and the recorded run is ``snakevhc run --out FILE.mcap``'s (``record_run``, the
 same), on the paper circle (N = 10, 1 kHz), measured side by side in one run, interleaved so
-that machine load hits all alike (each recorded run held to the mean of the headless runs just
-before and after it, the ratio the median of these pairs'), for each compression: auto (the default; three pairs per
-rep), zstd on every chunk, and none (one each). Also per compression: the loop's own wall and CPU time, the writer
-thread's CPU time, how many chunks auto compressed, the file's size; once with the writer in
-the loop's own thread (the writer's cost per period); a 600 s run with the default (ratio
-and size, measured over 5 pairs; extrapolated from the shorter run with --quick) and the 600 s
-size with zstd on every chunk (what a recording made at real-time rate takes); the wall time of a 60 s
-shadow run.
+that machine load hits all alike (each recorded run held to the mean of the headless runs
+just before and after it, the ratio the median of these pairs'), for each compression: auto
+(the default; three pairs per rep), zstd on every chunk, and none (one each). Also per
+compression: the loop's own wall and CPU time, the writer thread's CPU time, how many chunks
+auto compressed, the file's size; how much the same headless run varied over the bench (above
+NOISY the verdicts are flagged as not to be trusted); once with the writer in the loop's own
+thread (the writer's cost per period); a 600 s run with the default (ratio and size, measured
+over 5 pairs; extrapolated from the shorter run with --quick) and the 600 s size with zstd on
+every chunk (what a recording made at real-time rate takes); the wall time of a 60 s shadow
+run.
 """
 from __future__ import annotations
 
