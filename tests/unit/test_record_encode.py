@@ -216,7 +216,8 @@ def test_auto_cuts_the_compressed_chunk_when_the_writer_falls_behind(tmp_path):
     w, chunks = _auto_file(tmp_path / "small.mcap", rec, ys, us, [False, True, True, False, False, False, True, False],
                            blk, 64 << 10)
     assert chunks[0][0] == "zstd" and chunks[0][2] < blk  # cut at the first block handed over behind
-    assert {c[0] for c in chunks} == {"zstd", ""} and sum(w.chunks.values()) == len(chunks)
+    kinds = [c[0] for c in chunks]
+    assert "zstd" in kinds[kinds.index(""):] and sum(w.chunks.values()) == len(chunks)  # zstd again, on time
     zs = McapRecorder(tmp_path / "zstd.mcap", record_fields=RECORD_FIELDS, compression="zstd", chunk_size=64 << 10)
     for i in range(0, m, blk):
         zs.periods(i, i * 1_000_000, 1_000_000, i, rec[i:i + blk], ys[i:i + blk], us[i:i + blk])
