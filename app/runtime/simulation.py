@@ -240,7 +240,7 @@ class RunTally:
         parts, self._pending, self._pending_n = self._pending, [], 0
         if not parts:
             return
-        r = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        r = join_records(parts)
         k_first = self._next_k - len(r)
         add_records(self.metrics, r, self.scenario.path)
         if self.end_at is None:
